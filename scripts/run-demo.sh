@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Quick start, step 1: set up what is missing, then run the whole workflow on the embedded demo
+# (config/config.yaml) with every core. Extra arguments go to snakemake.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/bootstrap.sh
+exec .venv/bin/snakemake --cores all "$@"

@@ -1,0 +1,111 @@
+"""Command line: ``stepedge record`` renders one record for a quick look; ``stepedge check-config``.
+
+Examples
+--------
+    stepedge record --config config/config.yaml --t-mm 0.5 --mu-per-mm 5 --alpha 0.9 --g 0.4 \\
+        --spp 2048 --out results/quicklook/record.csv --plot results/quicklook/record.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _record(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from stepedge.config import ConfigError, read_config_file
+    from stepedge.render import render_record
+
+    if not args.t_mm > 0:
+        raise ConfigError(f"--t-mm: must be > 0, got {args.t_mm}")
+    if not args.mu_per_mm > 0:
+        raise ConfigError(f"--mu-per-mm: must be > 0, got {args.mu_per_mm}")
+    if not 0 <= args.alpha <= 1:
+        raise ConfigError(f"--alpha: must be in [0, 1], got {args.alpha}")
+    if not -1 < args.g < 1:
+        raise ConfigError(f"--g: must be in (-1, 1), got {args.g}")
+    cfg = read_config_file(args.config)
+    settings = cfg.render
+    if args.spp is not None:
+        settings = dataclasses.replace(settings, spp=args.spp, spp_per_pass=min(args.spp, settings.spp_per_pass))
+        if settings.spp % settings.spp_per_pass:
+            settings = dataclasses.replace(settings, spp_per_pass=settings.spp)
+    res = render_record(cfg.setup, settings, args.t_mm, args.mu_per_mm, args.alpha, args.g, seed=args.seed)
+    x = np.array(cfg.setup.record.x_mm())
+    table = np.column_stack([x, res.mean.T, res.stderr.T])
+    header = "x_mm,R,G,B,R_stderr,G_stderr,B_stderr"
+    if args.out:
+        out = Path(args.out)
+        if out.exists() and not args.force:
+            print(f"stepedge: {out} exists; use --force to replace it", file=sys.stderr)
+            return 2
+        out.parent.mkdir(parents=True, exist_ok=True)
+        np.savetxt(out, table, delimiter=",", header=header, comments="", fmt="%.8g")
+    else:
+        np.savetxt(sys.stdout, table, delimiter=",", header=header, comments="", fmt="%.6g")
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from stepedge.plots import save_figure
+
+        fig, ax = plt.subplots(figsize=(5, 3))
+        for c, colour in enumerate(("tab:red", "tab:green", "tab:blue")):
+            ax.fill_between(x, res.mean[c] - 2 * res.stderr[c], res.mean[c] + 2 * res.stderr[c], color=colour, alpha=0.2)
+            ax.plot(x, res.mean[c], color=colour, lw=1)
+        ax.axvline(0, color="k", lw=0.5)
+        ax.set(xlabel="position across the edge [mm]", ylabel="reflectance factor",
+               title=f"t={args.t_mm} mm, mu={args.mu_per_mm}/mm, alpha={args.alpha}, g={args.g}")
+        fig.tight_layout()
+        save_figure(fig, args.plot)
+    print(f"stepedge: {res.samples} samples per pixel, {res.nan_samples} NaN samples dropped, "
+          f"median standard error {np.median(res.stderr):.2e}", file=sys.stderr)
+    return 0
+
+
+def _check_config(args: argparse.Namespace) -> int:
+    from stepedge.config import read_config_file
+
+    cfg = read_config_file(args.config)
+    print(f"{args.config}: valid; {cfg.grid.size} records")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from stepedge.config import ConfigError
+
+    parser = argparse.ArgumentParser(prog="stepedge", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    rec = sub.add_parser("record", help="render a single record of the virtual setup")
+    rec.add_argument("--config", default="config/config.yaml")
+    rec.add_argument("--t-mm", type=float, required=True, help="sample thickness in mm")
+    rec.add_argument("--mu-per-mm", type=float, required=True, help="extinction coefficient in 1/mm")
+    rec.add_argument("--alpha", type=float, required=True, help="single-scattering albedo")
+    rec.add_argument("--g", type=float, required=True, help="Henyey-Greenstein anisotropy")
+    rec.add_argument("--spp", type=int, help="samples per pixel (default: the config's)")
+    rec.add_argument("--seed", type=int, help="seed (default: the one the dictionary would use)")
+    rec.add_argument("--out", help="CSV file to write (default: standard output)")
+    rec.add_argument("--plot", help="PNG file with the profile per channel")
+    rec.add_argument("--force", action="store_true", help="replace an existing --out file")
+    rec.set_defaults(func=_record)
+    chk = sub.add_parser("check-config", help="validate a configuration file")
+    chk.add_argument("config")
+    chk.set_defaults(func=_check_config)
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"stepedge: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

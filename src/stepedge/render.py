@@ -1,0 +1,139 @@
+"""Rendering records of the virtual setup with Mitsuba 3 (stock ``volpath``, the reference).
+
+A *record* is one row of ``record.pixels`` pixels across the step edge, each pixel integrated over
+its width and ``record.height_mm`` along the edge, expressed as a reflectance factor: rendered
+radiance divided by the radiance of an ideal white Lambertian reflector under the same light and
+camera (:func:`stepedge.setup.white_reference`), so that records compare directly with calibrated
+measurements. The three channels carry the reflector's R, G, B albedos; the medium is grey.
+
+Determinism: in the vectorised variants every sample is one SIMD lane whose random numbers depend
+only on the pass seed and the lane index, and the per-pixel sums are formed afterwards in NumPy in
+float64, so a record's bytes do not depend on the number of threads. The rare NaN sample of stock
+``volpath`` is counted and left out of the mean instead of poisoning the pixel.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from stepedge.config import RenderSettings, Setup
+from stepedge.setup import white_reference
+
+__all__ = ["RecordResult", "RecordRenderer", "derive_seed", "render_record"]
+
+
+def derive_seed(*parts: object) -> int:
+    """A 32-bit seed from a base seed and coordinates, stable across runs and platforms."""
+    text = "|".join(repr(float(p)) if isinstance(p, float) else repr(p) for p in parts)
+    return struct.unpack("<I", hashlib.sha256(text.encode()).digest()[:4])[0]
+
+
+@dataclass(frozen=True)
+class RecordResult:
+    """One rendered record: mean reflectance factor and its Monte Carlo standard error, (channel, pixel)."""
+
+    mean: np.ndarray
+    stderr: np.ndarray
+    samples: int
+    nan_samples: int
+
+
+class RecordRenderer:
+    """Loads the virtual setup once and renders records for any (t, mu, alpha, g) by updating it.
+
+    Parameters
+    ----------
+    setup : Setup
+        The virtual measurement stack.
+    settings : RenderSettings
+        Variant, spp, spp_per_pass, max_depth and threads.
+    """
+
+    def __init__(self, setup: Setup, settings: RenderSettings) -> None:
+        from stepedge.scene import make_scene, select_variant
+
+        import mitsuba as mi
+
+        self.setup = setup
+        self.settings = settings
+        self.variant = select_variant(settings.variant)
+        if self.variant != "scalar_rgb":
+            import drjit as dr
+
+            dr.set_thread_count(settings.threads)
+        self._mi = mi
+        t0 = 0.5
+        self.scene = mi.load_dict(make_scene(setup, t0, 1.0, 0.5, 0.0, max_depth=settings.max_depth))
+        self.params = mi.traverse(self.scene)
+        self.white = white_reference(setup)
+
+    def render(self, thickness_mm: float, mu_per_mm: float, alpha: float, g: float, seed: int) -> RecordResult:
+        """Render one record with ``settings.spp`` samples per pixel, in passes of ``spp_per_pass``."""
+        from stepedge.scene import update_scene
+
+        update_scene(self.params, self.setup, thickness_mm, mu_per_mm, alpha, g)
+        n_pix = self.setup.record.pixels
+        total = np.zeros((3, n_pix))
+        total_sq = np.zeros((3, n_pix))
+        count = np.zeros(n_pix)
+        nan_samples = 0
+        passes = self.settings.spp // self.settings.spp_per_pass
+        for k in range(passes):
+            values = self._pass(derive_seed(seed, "pass", k))  # (rows, pixels, 3)
+            bad = ~np.isfinite(values).all(axis=2)
+            nan_samples += int(bad.sum())
+            values = np.where(bad[..., None], 0.0, values).astype(np.float64)
+            total += values.sum(axis=0).T
+            total_sq += (values ** 2).sum(axis=0).T
+            count += (~bad).sum(axis=0)
+        if np.any(count < 2):
+            raise RuntimeError(f"record t={thickness_mm} mu={mu_per_mm} alpha={alpha} g={g}: "
+                               "fewer than two finite samples in a pixel")
+        mean = total / count
+        var = np.maximum(total_sq / count - mean ** 2, 0.0) * count / (count - 1)
+        stderr = np.sqrt(var / count)
+        return RecordResult(mean=mean / self.white, stderr=stderr / self.white,
+                            samples=int(passes * self.settings.spp_per_pass), nan_samples=nan_samples)
+
+    def _pass(self, seed: int) -> np.ndarray:
+        """Radiance samples of one pass, (rows, pixels, 3).
+
+        Vectorised variants: one sample per lane, ``spp_per_pass`` rows. The scalar fallback renders
+        the film with ``spp_per_pass`` samples per pixel and returns the pass mean as one row, so that
+        the standard error comes from batch means (it then needs at least two passes).
+        """
+        mi = self._mi
+        n_pix = self.setup.record.pixels
+        rows = self.settings.spp_per_pass
+        if self.variant == "scalar_rgb":
+            image = np.asarray(mi.render(self.scene, seed=seed, spp=rows))  # (1, pixels, 3)
+            return image.reshape(1, n_pix, 3).astype(np.float64)
+        import drjit as dr
+
+        n = n_pix * rows
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(seed, n)
+        idx = dr.arange(mi.UInt32, n)
+        px = mi.Float(idx % n_pix)
+        row = mi.Float(idx // n_pix)
+        u = sampler.next_2d()
+        pos = mi.Point2f((px + u.x) / n_pix, (row + u.y) / rows)
+        sensor = self.scene.sensors()[0]
+        ray, weight = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
+        radiance, _, _ = self.scene.integrator().sample(self.scene, sampler, ray, None, True)
+        radiance = weight * radiance
+        dr.eval(radiance)
+        out = np.stack([np.asarray(radiance.x), np.asarray(radiance.y), np.asarray(radiance.z)], axis=-1)
+        return out.reshape(rows, n_pix, 3)
+
+
+def render_record(setup: Setup, settings: RenderSettings, thickness_mm: float, mu_per_mm: float,
+                  alpha: float, g: float, seed: int | None = None) -> RecordResult:
+    """Quick look: render a single record (seed defaults to the one the dictionary would use)."""
+    if seed is None:
+        seed = derive_seed(settings.seed, thickness_mm, g, mu_per_mm, alpha)
+    return RecordRenderer(setup, settings).render(thickness_mm, mu_per_mm, alpha, g, seed)

@@ -1,0 +1,175 @@
+"""Mitsuba 3 scene factory for the virtual measurement setup (paper Sect. 4.1, Fig. 3), in millimetres.
+
+The only module besides :mod:`stepedge.render` that imports Mitsuba, and the one place where the
+variant is chosen (:func:`select_variant`). :func:`make_scene` returns a plain dict for
+``mi.load_dict``; a scene is loaded once per job and then updated through ``mi.traverse`` with
+:func:`update_scene` (loading scenes repeatedly leaks memory).
+
+Stack, bottom to top (a rectangle's normal is +z, so ``int_ior``/``interior`` is the layer below):
+two half-plane rectangles of the reflector at z = 0 (black for x < 0, white for x > 0), the gel,
+the sample slab with its homogeneous Henyey-Greenstein medium between ``gel_sample`` and
+``sample_gel``, gel, glass slip, air. Light comes from an environment at infinity: a ring of polar
+angles around the camera axis (default 30-60 degrees, like the paper's toroidal emitter; no
+specular reflection of it reaches the camera) or a constant environment. The sensor is an
+orthographic camera looking straight down whose film row spans ``record.width_mm`` across the edge
+and ``record.height_mm`` along it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+
+from stepedge.config import RING_RESOLUTION_DEG, Setup
+from stepedge.setup import Interface, stack_interfaces, stack_top_mm
+
+__all__ = ["DEFAULT_VARIANT", "FALLBACK_VARIANT", "select_variant", "make_scene", "update_scene",
+           "ring_bitmap", "MEDIUM_ID"]
+
+DEFAULT_VARIANT = "llvm_ad_rgb"
+FALLBACK_VARIANT = "scalar_rgb"
+MEDIUM_ID = "sample_medium"
+
+
+def select_variant(variant: str = DEFAULT_VARIANT) -> str:
+    """Set the Mitsuba variant (the one place the project does so) and return the one in use.
+
+    If the LLVM variant cannot start (Dr.Jit needs libLLVM, e.g. Debian's ``libllvm19``), fall back
+    to ``scalar_rgb`` with a warning that says why.
+    """
+    import mitsuba as mi
+
+    if mi.variant() == variant:
+        return variant
+    try:
+        mi.set_variant(variant)
+        if variant.startswith("llvm"):
+            import drjit as dr
+
+            dr.eval(mi.Float(1.0) + 1.0)  # fails here when libLLVM is missing
+    except (ImportError, RuntimeError, AttributeError) as exc:
+        if variant != DEFAULT_VARIANT:
+            raise
+        warnings.warn(f"Mitsuba variant {variant} unavailable ({exc}); falling back to {FALLBACK_VARIANT}. "
+                      "Install libLLVM (Debian: apt-get install libllvm19) for the fast CPU variant.",
+                      RuntimeWarning, stacklevel=2)
+        mi.set_variant(FALLBACK_VARIANT)
+        return FALLBACK_VARIANT
+    return variant
+
+
+def ring_bitmap(theta_min_deg: float, theta_max_deg: float) -> np.ndarray:
+    """Lat-long table (rows = polar angle from the pole, 0..180 deg) of a unit-radiance ring.
+
+    Rows are RING_RESOLUTION_DEG tall and the ring's limits fall on row boundaries, so the
+    envmap's bilinear lookup places the 50 % crossing exactly at theta_min and theta_max.
+    """
+    rows = int(round(180.0 / RING_RESOLUTION_DEG))
+    centre = (np.arange(rows) + 0.5) * RING_RESOLUTION_DEG
+    band = ((centre > theta_min_deg) & (centre < theta_max_deg)).astype(np.float32)
+    return np.repeat(band[:, None, None], 3, axis=2).repeat(8, axis=1)
+
+
+def _interface_bsdf(itf: Interface, roughness: float) -> dict[str, Any]:
+    if itf.rough:
+        return {"type": "roughdielectric", "distribution": "ggx", "alpha": roughness,
+                "int_ior": itf.ior_below, "ext_ior": itf.ior_above}
+    return {"type": "dielectric", "int_ior": itf.ior_below, "ext_ior": itf.ior_above}
+
+
+def _plane(mi: Any, x0: float, x1: float, z: float, half_y: float) -> Any:
+    return mi.ScalarTransform4f().translate([0.5 * (x0 + x1), 0.0, z]).scale([0.5 * (x1 - x0), half_y, 1.0])
+
+
+def _camera(mi: Any, setup: Setup, top_mm: float) -> Any:
+    """Orthographic camera 1 mm above the stack looking down -z; camera space spans x in [-1, 1] and
+    y in [-1/aspect, 1/aspect], scaled here to the record's width and height."""
+    rec = setup.record
+    return (mi.ScalarTransform4f().look_at(origin=[0.0, 0.0, top_mm + 1.0], target=[0.0, 0.0, 0.0],
+                                           up=[0.0, 1.0, 0.0])
+            .scale([0.5 * rec.width_mm, 0.5 * rec.height_mm * rec.pixels, 1.0]))
+
+
+def _reflector_bsdf(setup: Setup, rgb: tuple[float, float, float]) -> dict[str, Any]:
+    refl = {"type": "rgb", "value": list(rgb)}
+    if setup.reflector.roughness > 0:
+        return {"type": "roughplastic", "distribution": "ggx", "alpha": setup.reflector.roughness,
+                "diffuse_reflectance": refl, "int_ior": setup.reflector.coating_ior,
+                "ext_ior": setup.gel.ior, "nonlinear": False}
+    return {"type": "diffuse", "reflectance": refl}
+
+
+def make_scene(setup: Setup, thickness_mm: float, mu_per_mm: float, alpha: float, g: float,
+               max_depth: int = 1024, integrator: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Build the Mitsuba scene dict of the virtual setup for one sample medium.
+
+    Parameters
+    ----------
+    setup : Setup
+        Stack geometry, indices, reflector, light and record geometry (mm).
+    thickness_mm, mu_per_mm, alpha, g : float
+        Sample thickness t, extinction mu (sigma_t, 1/mm; the scene is in mm), single-scattering
+        albedo and Henyey-Greenstein anisotropy.
+    max_depth : int
+        Path length limit; Russian roulette is switched off (``rr_depth`` > ``max_depth``) since
+        it is very noisy at high albedo.
+    integrator : dict, optional
+        Integrator dict to use instead of stock ``volpath``.
+    """
+    import mitsuba as mi
+
+    ext = setup.lateral_extent_mm
+    top = stack_top_mm(setup, thickness_mm)
+    scene: dict[str, Any] = {
+        "type": "scene",
+        "integrator": integrator or {"type": "volpath", "max_depth": int(max_depth),
+                                     "rr_depth": int(max_depth) + 1, "hide_emitters": False},
+        "sensor": {
+            "type": "orthographic",
+            "to_world": _camera(mi, setup, top),
+            "near_clip": 0.01,
+            "far_clip": 1000.0,
+            "film": {"type": "hdrfilm", "width": setup.record.pixels, "height": 1, "rfilter": {"type": "box"},
+                     "pixel_format": "rgb", "sample_border": False},
+            "sampler": {"type": "independent", "sample_count": 1},
+        },
+        MEDIUM_ID: {"type": "homogeneous", "sigma_t": float(mu_per_mm), "albedo": float(alpha),
+                    "phase": {"type": "hg", "g": float(g)}},
+        "reflector_black": {"type": "rectangle", "to_world": _plane(mi, -ext, 0.0, 0.0, ext),
+                            "bsdf": _reflector_bsdf(setup, setup.reflector.black_rgb)},
+        "reflector_white": {"type": "rectangle", "to_world": _plane(mi, 0.0, ext, 0.0, ext),
+                            "bsdf": _reflector_bsdf(setup, setup.reflector.white_rgb)},
+    }
+    for itf in stack_interfaces(setup, thickness_mm):
+        shape: dict[str, Any] = {"type": "rectangle", "to_world": _plane(mi, -ext, ext, itf.z_mm, ext),
+                                 "bsdf": _interface_bsdf(itf, setup.sample.roughness)}
+        if itf.medium_below:
+            shape["interior"] = {"type": "ref", "id": MEDIUM_ID}
+        if itf.medium_above:
+            shape["exterior"] = {"type": "ref", "id": MEDIUM_ID}
+        scene[itf.name] = shape
+    ill = setup.illumination
+    if ill.kind == "constant":
+        scene["light"] = {"type": "constant", "radiance": {"type": "rgb", "value": [1.0, 1.0, 1.0]}}
+    else:
+        scene["light"] = {"type": "envmap", "bitmap": mi.Bitmap(ring_bitmap(ill.theta_min_deg, ill.theta_max_deg)),
+                          # the envmap's pole is its local +y; turn it onto the camera axis +z
+                          "to_world": mi.ScalarTransform4f().rotate([1.0, 0.0, 0.0], 90.0)}
+    return scene
+
+
+def update_scene(params: Any, setup: Setup, thickness_mm: float, mu_per_mm: float, alpha: float,
+                 g: float) -> None:
+    """Set the sample medium and thickness of a loaded scene through its ``mi.traverse`` parameters."""
+    import mitsuba as mi
+
+    ext = setup.lateral_extent_mm
+    params[f"{MEDIUM_ID}.sigma_t.value.value"] = float(mu_per_mm)
+    params[f"{MEDIUM_ID}.albedo.value.value"] = float(alpha)
+    params[f"{MEDIUM_ID}.phase_function.g"] = float(g)
+    for itf in stack_interfaces(setup, thickness_mm):
+        params[f"{itf.name}.to_world"] = mi.Transform4f(_plane(mi, -ext, ext, itf.z_mm, ext).matrix)
+    params["sensor.to_world"] = mi.Transform4f(_camera(mi, setup, stack_top_mm(setup, thickness_mm)).matrix)
+    params.update()

@@ -1,0 +1,91 @@
+"""Configuration validation: every bad value stops with a message naming the key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from stepedge.config import ConfigError, load_config, load_schema, read_config_file
+
+
+def _schema_keys(schema, prefix=""):
+    for key, sub in schema.get("properties", {}).items():
+        yield prefix + key, sub
+        yield from _schema_keys(sub, prefix + key + ".")
+
+
+def test_every_schema_key_has_description_and_default():
+    for key, sub in _schema_keys(load_schema()):
+        assert sub.get("description"), f"{key} has no description"
+        assert "default" in sub, f"{key} has no default"
+
+
+def test_defaults_fill_an_empty_config():
+    cfg = load_config({})
+    assert cfg.setup.glass_slip.thickness_mm == 0.17
+    assert cfg.setup.gel.ior == 1.33
+    assert cfg.setup.sample.ior == 1.5
+    assert cfg.setup.record.pixels == 200
+    assert cfg.grid.size == len(cfg.grid.t_mm) * len(cfg.grid.g) * len(cfg.grid.mu_per_mm) * len(cfg.grid.alpha)
+
+
+@pytest.mark.parametrize(
+    "data, key, problem",
+    [
+        ({"setup": {"gel": {"colour": 1}}}, "setup.gel.colour", "unknown key"),
+        ({"grdi": {}}, "grdi", "unknown key"),
+        ({"grid": {"mu_per_mm": [0.0, 1.0]}}, "grid.mu_per_mm.0", "less than or equal to the minimum"),
+        ({"grid": {"mu_per_mm": [-2.0]}}, "grid.mu_per_mm.0", "minimum"),
+        ({"grid": {"alpha": [0.5, 1.2]}}, "grid.alpha.1", "greater than the maximum"),
+        ({"grid": {"alpha": [-0.1]}}, "grid.alpha.0", "less than the minimum"),
+        ({"grid": {"g": [1.0]}}, "grid.g.0", "maximum"),
+        ({"grid": {"g": [-1.0]}}, "grid.g.0", "minimum"),
+        ({"grid": {"t_mm": []}}, "grid.t_mm", "should be non-empty"),
+        ({"grid": {"alpha": [0.9, 0.5]}}, "grid.alpha", "strictly increasing"),
+        ({"render": {"spp": 100, "spp_per_pass": 30}}, "render.spp", "multiple"),
+        ({"setup": {"illumination": {"theta_min_deg": 60, "theta_max_deg": 30}}}, "setup.illumination", "smaller"),
+        ({"setup": {"reflector": {"calibration": "no/such/file.json"}}}, "setup.reflector.calibration",
+         "does not exist"),
+        ({"render": {"variant": "opengl"}}, "render.variant", "is not one of"),
+    ],
+)
+def test_bad_values_name_key_and_problem(data, key, problem):
+    with pytest.raises(ConfigError) as err:
+        load_config(data)
+    msg = str(err.value)
+    assert key in msg and problem in msg, msg
+
+
+def test_read_config_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        read_config_file(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("grid: [1, 2")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        read_config_file(bad)
+
+
+def test_shipped_configs_are_valid():
+    demo = read_config_file("config/config.yaml")
+    paper = read_config_file("config/paper.yaml")
+    assert paper.grid.size == 34_276
+    assert demo.grid.size < paper.grid.size
+
+
+REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference"
+
+
+@pytest.mark.skipif(not (REFERENCE / "paper-grid.yaml").exists(), reason="shared/reference not beside the checkout")
+def test_paper_config_matches_the_papers_grid_and_setup():
+    paper = read_config_file("config/paper.yaml")
+    ref = yaml.safe_load((REFERENCE / "paper-grid.yaml").read_text())
+    setup = yaml.safe_load((REFERENCE / "paper-setup.yaml").read_text())
+    assert list(paper.grid.mu_per_mm) == ref["mu_per_mm"]
+    assert list(paper.grid.alpha) == ref["alpha"]
+    assert list(paper.grid.g) == ref["g"]
+    assert list(paper.grid.t_mm) == ref["t_mm"]
+    assert list(paper.setup.reflector.white_rgb) == setup["reflector"]["white_rgb"]
+    assert list(paper.setup.reflector.black_rgb) == setup["reflector"]["black_rgb"]
+    assert paper.render.spp == setup["profile"]["spp"]

@@ -1,0 +1,145 @@
+"""Dictionary plumbing: seeds, shards, the Zarr store, determinism and failure handling."""
+
+from __future__ import annotations
+
+import filecmp
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import tiny_data
+from stepedge.config import load_config
+from stepedge.dictionary import (
+    DIMENSIONS,
+    DictionaryError,
+    assemble_store,
+    n_shards,
+    open_dictionary,
+    read_shard,
+    record_coordinates,
+    record_seed,
+    render_shard,
+    setup_digest,
+    shard_ranges,
+)
+
+
+def _render_all(cfg, directory: Path) -> list[Path]:
+    paths = []
+    for i in range(n_shards(cfg)):
+        p = directory / f"shard-{i:05d}.npz"
+        render_shard(cfg, i, p)
+        paths.append(p)
+    return paths
+
+
+def _tree_bytes(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_shards_cover_the_grid_once():
+    for n, size in [(1, 1), (7, 3), (34_276, 8), (10, 10), (10, 11)]:
+        ranges = shard_ranges(n, size)
+        covered = np.concatenate([np.arange(a, b) for a, b in ranges])
+        assert np.array_equal(covered, np.arange(n))
+        assert all(0 < b - a <= size for a, b in ranges)
+
+
+def test_record_seed_depends_on_coordinates_only():
+    assert record_seed(1, 0.5, 0.4, 2.0, 0.9) == record_seed(1, 0.5, 0.4, 2.0, 0.9)
+    seeds = {record_seed(1, t, g, mu, a) for t in (0.5, 1.0) for g in (0.0, 0.4) for mu in (1.0, 2.0)
+             for a in (0.5, 0.9)}
+    assert len(seeds) == 16
+    assert record_seed(1, 0.5, 0.4, 2.0, 0.9) != record_seed(2, 0.5, 0.4, 2.0, 0.9)
+
+
+def test_digest_ignores_shard_size_and_threads_but_not_physics():
+    base = load_config(tiny_data())
+    assert setup_digest(base) == setup_digest(load_config(tiny_data(shard_size=1, threads=2)))
+    assert setup_digest(base) != setup_digest(load_config(tiny_data(spp=64)))
+    other = tiny_data()
+    other["setup"]["gel"] = {"ior": 1.4}
+    assert setup_digest(base) != setup_digest(load_config(other))
+
+
+def test_store_layout_and_round_trip(tmp_path):
+    cfg = load_config(tiny_data())
+    store = tmp_path / "dictionary.zarr"
+    assemble_store(cfg, _render_all(cfg, tmp_path / "shards"), store)
+    d = open_dictionary(store, expected_digest=setup_digest(cfg))
+    assert d.records.shape == (2, 1, 2, 2, 3, 20)
+    assert np.isfinite(d.records).all() and (d.stderr > 0).all()
+    assert list(d.mu_per_mm) == [2.0, 8.0] and list(d.alpha) == [0.5, 0.95]
+    assert np.allclose(d.x_mm, -5 + (np.arange(20) + 0.5) * 0.5)
+    assert d.attrs["complete"] is True
+    assert d.attrs["provenance"]["versions"]["mitsuba"]
+    import zarr
+
+    root = zarr.open_group(str(store), mode="r")
+    assert tuple(root["records"].metadata.dimension_names) == DIMENSIONS
+    # each record sits at its coordinates: the record rendered alone equals the stored one
+    from stepedge.render import RecordRenderer
+
+    t, g, mu, alpha = record_coordinates(cfg.grid, 5)
+    alone = RecordRenderer(cfg.setup, cfg.render).render(t, mu, alpha, g, record_seed(cfg.render.seed, t, g, mu, alpha))
+    it, ig, imu, ia = np.unravel_index(5, cfg.grid.shape)
+    assert np.array_equal(alone.mean.astype(np.float32), d.records[it, ig, imu, ia])
+
+
+def test_same_bytes_whatever_the_shard_size_or_threads(tmp_path):
+    stores = []
+    for k, (shard_size, threads) in enumerate([(3, 1), (1, 2), (8, 2)]):
+        cfg = load_config(tiny_data(shard_size=shard_size, threads=threads))
+        store = tmp_path / f"d{k}.zarr"
+        assemble_store(cfg, _render_all(cfg, tmp_path / f"s{k}"), store)
+        stores.append(_tree_bytes(store))
+    assert stores[0] == stores[1] == stores[2]
+
+
+def test_corrupt_truncated_or_foreign_shards_are_refused_and_removed(tmp_path):
+    cfg = load_config(tiny_data())
+    paths = _render_all(cfg, tmp_path / "shards")
+    good = paths[0].read_bytes()
+    paths[1].write_bytes(paths[1].read_bytes()[: len(good) // 2])  # truncated
+    paths[2].write_bytes(b"not a shard")  # corrupt
+    store = tmp_path / "dictionary.zarr"
+    with pytest.raises(DictionaryError) as err:
+        assemble_store(cfg, paths, store)
+    assert "shard-00001.npz" in str(err.value) and "shard-00002.npz" in str(err.value)
+    assert not paths[1].exists() and not paths[2].exists() and paths[0].exists()
+    assert not store.exists() and not any(tmp_path.glob(".dictionary.zarr.partial*"))
+    other = load_config(tiny_data(spp=64))
+    with pytest.raises(DictionaryError, match="another setup"):
+        read_shard(paths[0], setup_digest(other), 0, 3, 20)
+
+
+def test_incomplete_or_foreign_store_is_refused(tmp_path):
+    cfg = load_config(tiny_data())
+    store = tmp_path / "dictionary.zarr"
+    assemble_store(cfg, _render_all(cfg, tmp_path / "shards"), store)
+    with pytest.raises(DictionaryError, match="another setup"):
+        open_dictionary(store, expected_digest="0" * 64)
+    import zarr
+
+    zarr.open_group(str(store), mode="r+").attrs["complete"] = False
+    with pytest.raises(DictionaryError, match="incomplete"):
+        open_dictionary(store)
+    with pytest.raises(DictionaryError, match="no dictionary store"):
+        open_dictionary(tmp_path / "nothing.zarr")
+
+
+def test_shard_written_atomically(tmp_path, monkeypatch):
+    cfg = load_config(tiny_data())
+    target = tmp_path / "shard-00000.npz"
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    import stepedge.render as render
+
+    monkeypatch.setattr(render.RecordRenderer, "render", boom)
+    with pytest.raises(KeyboardInterrupt):
+        render_shard(cfg, 0, target)
+    assert os.listdir(tmp_path) == []

@@ -1,0 +1,65 @@
+# The material dictionary (paper Sect. 5.3): shards of records rendered in the virtual setup,
+# assembled into one chunked Zarr v3 store, and a Fig. 7-style overview.
+
+
+rule render_shard:
+    output:
+        shard="results/dictionary/shards/shard-{shard}.npz",
+    log:
+        "results/logs/render_shard/shard-{shard}.log",
+    conda:
+        "../../envs/stepedge.yaml"
+    threads: PLAN.render_threads
+    resources:
+        mem_mb=PLAN.render_mem_mb,
+        runtime=PLAN.render_runtime_min,
+    params:
+        config=config,
+        digest=PLAN.digest,
+        version=stepedge.__version__,
+    script:
+        "../../scripts/render_shard.py"
+
+
+rule assemble_dictionary:
+    input:
+        shards=PLAN.shard_paths,
+    output:
+        store=directory("results/dictionary/dictionary.zarr"),
+    log:
+        "results/logs/assemble_dictionary.log",
+    conda:
+        "../../envs/stepedge.yaml"
+    threads: 1
+    resources:
+        mem_mb=PLAN.assemble_mem_mb,
+        runtime=10,
+    params:
+        config=config,
+        digest=PLAN.digest,
+        version=stepedge.__version__,
+    script:
+        "../../scripts/assemble_dictionary.py"
+
+
+rule plot_dictionary:
+    input:
+        store="results/dictionary/dictionary.zarr",
+    output:
+        figure=report(
+            "results/dictionary/fig7_dictionary.png",
+            caption="../report/fig7_dictionary.rst",
+            category="Dictionary",
+        ),
+    log:
+        "results/logs/plot_dictionary.log",
+    conda:
+        "../../envs/stepedge.yaml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    params:
+        version=stepedge.__version__,
+    script:
+        "../../scripts/plot_dictionary.py"

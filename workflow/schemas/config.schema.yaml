@@ -1,0 +1,1 @@
+../../src/stepedge/config.schema.yaml
