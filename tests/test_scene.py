@@ -1,0 +1,60 @@
+"""The virtual setup's geometry: interface order and indices, the edge position, no specular glint."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stepedge.config import load_config
+from stepedge.render import RecordRenderer
+from stepedge.scene import ring_bitmap
+from stepedge.setup import stack_interfaces, white_reference
+
+K_SIGMA = 5.0  # agreement in standard errors for the Monte Carlo checks here
+
+
+def test_interfaces_bottom_to_top_with_index_below_and_above():
+    cfg = load_config({"setup": {"gel": {"thickness_mm": 0.03}}})
+    itf = stack_interfaces(cfg.setup, 0.5)
+    assert [i.name for i in itf] == ["gel_sample", "sample_gel", "gel_glass", "glass_air"]
+    assert np.allclose([i.z_mm for i in itf], [0.03, 0.53, 0.56, 0.73])
+    assert [(i.ior_below, i.ior_above) for i in itf] == [(1.33, 1.5), (1.5, 1.33), (1.33, 1.52), (1.52, 1.0)]
+    assert [(i.medium_below, i.medium_above) for i in itf] == [(False, True), (True, False), (False, False),
+                                                              (False, False)]
+
+
+def test_ring_table_puts_limits_on_row_boundaries():
+    table = ring_bitmap(30.0, 60.0)
+    rows = table.shape[0]
+    lit = np.flatnonzero(table[:, 0, 0])
+    assert lit[0] * 180 / rows == pytest.approx(30.0) and (lit[-1] + 1) * 180 / rows == pytest.approx(60.0)
+    assert white_reference(load_config({}).setup) == pytest.approx(np.sin(np.pi / 3) ** 2 - np.sin(np.pi / 6) ** 2)
+
+
+def _renderer(**setup):
+    data = {"setup": {"record": {"pixels": 40}, **setup},
+            "render": {"spp": 256, "spp_per_pass": 256, "max_depth": 64, "threads": 2}}
+    cfg = load_config(data)
+    return cfg, RecordRenderer(cfg.setup, cfg.render)
+
+
+def test_edge_sits_between_the_middle_pixels_and_black_is_left():
+    cfg, r = _renderer()
+    res = r.render(0.5, 1e-4, 0.5, 0.0, 3)  # a clear slab: the bare reflector seen through the stack
+    left, right = res.mean[:, :20], res.mean[:, 20:]
+    assert (left < 0.1).all() and (right > 0.5).all()
+    assert left.mean() < 0.05 and right.mean() > 0.75
+    # a clear stack transmits the reflector's albedo attenuated only by the interfaces' Fresnel losses
+    assert np.all(right.mean(axis=1) < np.array(cfg.setup.reflector.white_rgb))
+
+
+def test_ring_light_sends_no_specular_reflection_into_the_camera():
+    _, r = _renderer(reflector={"white_rgb": [0, 0, 0], "black_rgb": [0, 0, 0]})
+    res = r.render(0.5, 1e-4, 0.0, 0.0, 5)
+    assert np.all(res.mean == 0.0)
+    _, r = _renderer(reflector={"white_rgb": [0, 0, 0], "black_rgb": [0, 0, 0]}, illumination={"kind": "constant"})
+    res = r.render(0.5, 1e-4, 0.0, 0.0, 5)
+    # under a constant environment the glass slip's normal-incidence Fresnel glint is seen: R = ((n-1)/(n+1))^2
+    # plus the weaker glass/gel and gel/sample reflections; at least the air/glass term must be there
+    r_air_glass = ((1.52 - 1) / (1.52 + 1)) ** 2
+    assert res.mean.mean() > r_air_glass
