@@ -8,10 +8,14 @@ configfile: "config/config.yaml"
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/dictionary.smk"
+include: "workflow/rules/calibration.smk"
+include: "workflow/rules/profiles.smk"
+include: "workflow/rules/fit.smk"
+include: "workflow/rules/validation.smk"
+include: "workflow/rules/robustness.smk"
 
 
 rule all:
     default_target: True
     input:
-        "results/dictionary/dictionary.zarr",
-        "results/dictionary/fig7_dictionary.png",
+        PLAN.default_targets,

@@ -1,10 +1,15 @@
 # The paper's full setup and dictionary (Elek et al. 2021): Sect. 5.1-5.3, 38 mu x 41 alpha x 11 g x 2 t
 # = 34,276 records of 200 pixels at 250k samples per pixel. Use with: snakemake --configfile config/paper.yaml
+# (Snakemake merges it over config/config.yaml). A dictionary-only run: point samples and
+# calibration_sheet at your own sheets to measure with it.
+samples: null
+calibration_sheet: null
 setup:
   glass_slip: {thickness_mm: 0.17, ior: 1.52}
   gel: {thickness_mm: 0.02, ior: 1.33}   # gel thickness not reported: thin, pressed out
   sample: {ior: 1.5, roughness: 0.05}
   reflector:
+    albedo_source: config   # the paper's calibrated albedos (Sect. 5.2)
     white_rgb: [0.985, 0.972, 0.971]
     black_rgb: [0.024, 0.023, 0.026]
     roughness: 0.15

@@ -1,8 +1,9 @@
 """Rule assemble_dictionary: check every shard and write the Zarr dictionary store."""
 
-from stepedge.config import load_config
 from stepedge.dictionary import assemble_store
+from stepedge.pipeline import effective_config
 from stepedge.workflow import run_logged
 
-run_logged(snakemake, lambda: assemble_store(load_config(snakemake.params.config),  # noqa: F821
-                                             list(snakemake.input.shards), snakemake.output.store))  # noqa: F821
+run_logged(snakemake, lambda: assemble_store(  # noqa: F821
+    effective_config(snakemake.params.config, (snakemake.input.calibration or [None])[0]),  # noqa: F821
+    list(snakemake.input.shards), snakemake.output.store))  # noqa: F821

@@ -46,8 +46,11 @@ def test_defaults_fill_an_empty_config():
         ({"grid": {"alpha": [0.9, 0.5]}}, "grid.alpha", "strictly increasing"),
         ({"render": {"spp": 100, "spp_per_pass": 30}}, "render.spp", "multiple"),
         ({"setup": {"illumination": {"theta_min_deg": 60, "theta_max_deg": 30}}}, "setup.illumination", "smaller"),
-        ({"setup": {"reflector": {"calibration": "no/such/file.json"}}}, "setup.reflector.calibration",
-         "does not exist"),
+        ({"samples": "no/such/samples.tsv"}, "samples", "does not exist"),
+        ({"calibration_sheet": "no/such/calibration.yaml"}, "calibration_sheet", "does not exist"),
+        ({"calibration_sheet": None, "setup": {"reflector": {"albedo_source": "calibration"}}},
+         "setup.reflector.albedo_source", "needs a calibration_sheet"),
+        ({"materials": []}, "materials", "should be non-empty"),
         ({"render": {"variant": "opengl"}}, "render.variant", "is not one of"),
     ],
 )

@@ -26,6 +26,11 @@ from stepedge.dictionary import (
 )
 
 
+#: render settings of the fast renderer for the tiny grid (4 path sets of 2048 paths)
+FAST = {"integrator": "fast", "paths_per_set": 2048, "passes": 4}
+INTEGRATORS = pytest.mark.parametrize("fast", [{}, FAST], ids=["volpath", "fast"])
+
+
 def _render_all(cfg, directory: Path) -> list[Path]:
     paths = []
     for i in range(n_shards(cfg)):
@@ -64,8 +69,9 @@ def test_digest_ignores_shard_size_and_threads_but_not_physics():
     assert setup_digest(base) != setup_digest(load_config(other))
 
 
-def test_store_layout_and_round_trip(tmp_path):
-    cfg = load_config(tiny_data())
+@INTEGRATORS
+def test_store_layout_and_round_trip(tmp_path, fast):
+    cfg = load_config(tiny_data(**fast))
     store = tmp_path / "dictionary.zarr"
     assemble_store(cfg, _render_all(cfg, tmp_path / "shards"), store)
     d = open_dictionary(store, expected_digest=setup_digest(cfg))
@@ -80,18 +86,27 @@ def test_store_layout_and_round_trip(tmp_path):
     root = zarr.open_group(str(store), mode="r")
     assert tuple(root["records"].metadata.dimension_names) == DIMENSIONS
     # each record sits at its coordinates: the record rendered alone equals the stored one
-    from stepedge.render import RecordRenderer
-
     t, g, mu, alpha = record_coordinates(cfg.grid, 5)
-    alone = RecordRenderer(cfg.setup, cfg.render).render(t, mu, alpha, g, record_seed(cfg.render.seed, t, g, mu, alpha))
     it, ig, imu, ia = np.unravel_index(5, cfg.grid.shape)
-    assert np.array_equal(alone.mean.astype(np.float32), d.records[it, ig, imu, ia])
+    if fast:
+        from stepedge.fastpath import FastRenderer, set_seed
+
+        res = FastRenderer(cfg.setup, cfg.render, cfg.grid.alpha).render_set(t, mu, g, set_seed(cfg.render.seed, t, g, mu))
+        assert np.array_equal(res.mean.astype(np.float32), d.records[it, ig, imu])
+        assert d.attrs["integrator"] == "fast" and n_shards(cfg) == 2  # 4 path sets, 3 per shard
+    else:
+        from stepedge.render import RecordRenderer
+
+        alone = RecordRenderer(cfg.setup, cfg.render).render(t, mu, alpha, g,
+                                                             record_seed(cfg.render.seed, t, g, mu, alpha))
+        assert np.array_equal(alone.mean.astype(np.float32), d.records[it, ig, imu, ia])
 
 
-def test_same_bytes_whatever_the_shard_size_or_threads(tmp_path):
+@INTEGRATORS
+def test_same_bytes_whatever_the_shard_size_or_threads(tmp_path, fast):
     stores = []
     for k, (shard_size, threads) in enumerate([(3, 1), (1, 2), (8, 2)]):
-        cfg = load_config(tiny_data(shard_size=shard_size, threads=threads))
+        cfg = load_config(tiny_data(shard_size=shard_size, threads=threads, **fast))
         store = tmp_path / f"d{k}.zarr"
         assemble_store(cfg, _render_all(cfg, tmp_path / f"s{k}"), store)
         stores.append(_tree_bytes(store))

@@ -24,10 +24,11 @@ def test_interfaces_bottom_to_top_with_index_below_and_above():
 
 
 def test_ring_table_puts_limits_on_row_boundaries():
-    table = ring_bitmap(30.0, 60.0)
-    rows = table.shape[0]
-    lit = np.flatnonzero(table[:, 0, 0])
-    assert lit[0] * 180 / rows == pytest.approx(30.0) and (lit[-1] + 1) * 180 / rows == pytest.approx(60.0)
+    table = ring_bitmap(30.0, 60.0)[:, 0, 0]
+    theta = np.arange(table.size) * 180.0 / (table.size - 1)  # Mitsuba's row positions
+    assert np.interp(30.0, theta, table) == 0.5 and np.interp(60.0, theta, table) == 0.5
+    assert table[theta < 29.95].max() == 0 and table[(theta > 30.05) & (theta < 59.95)].min() == 1
+    assert table[theta > 60.05].max() == 0
     assert white_reference(load_config({}).setup) == pytest.approx(np.sin(np.pi / 3) ** 2 - np.sin(np.pi / 6) ** 2)
 
 
@@ -58,3 +59,10 @@ def test_ring_light_sends_no_specular_reflection_into_the_camera():
     # plus the weaker glass/gel and gel/sample reflections; at least the air/glass term must be there
     r_air_glass = ((1.52 - 1) / (1.52 + 1)) ** 2
     assert res.mean.mean() > r_air_glass
+
+
+def test_ring_limit_on_a_pole_keeps_the_pole_row_whole():
+    up = ring_bitmap(0.0, 90.0)[:, 0, 0]
+    down = ring_bitmap(90.0, 180.0)[:, 0, 0]
+    assert up[0] == 1.0 and down[-1] == 1.0  # the camera's own direction and its reverse
+    assert up[up.size // 2] == 0.5 and down[down.size // 2] == 0.5

@@ -57,14 +57,17 @@ def test_paper_config_plans_every_record():
         ({"grid": {"alpha": [1.5]}}, "grid.alpha.0"),
         ({"grid": {"g": [1.0]}}, "grid.g.0"),
         ({"grid": {"t_mm": []}}, "grid.t_mm"),
-        ({"setup": {"reflector": {"calibration": "missing.json"}}}, "setup.reflector.calibration"),
+        ({"samples": "missing.tsv"}, "samples"),
     ],
 )
 def test_bad_config_stops_before_any_job(tmp_path, patch, key):
     work = _copy_workflow(tmp_path)
     data = yaml.safe_load((work / "config" / "config.yaml").read_text())
     for section, values in patch.items():
-        data.setdefault(section, {}).update(values)
+        if isinstance(values, dict):
+            data.setdefault(section, {}).update(values)
+        else:
+            data[section] = values
     (work / "bad.yaml").write_text(yaml.safe_dump(data))
     res = _snakemake(work, "--cores", "1", "--configfile", "bad.yaml")
     out = res.stdout + res.stderr
@@ -83,8 +86,10 @@ def test_tiny_run_end_to_end_and_rerun_renders_only_missing(tmp_path):
     assert (store / "zarr.json").is_file()
     assert (work / "results" / "dictionary" / "fig7_dictionary.png").stat().st_size > 10_000
     before = {p: p.read_bytes() for p in sorted(store.rglob("*")) if p.is_file()}
-    # lose one shard: the rerun renders exactly that one and rebuilds an identical store
+    # an interrupted run: one shard and the store missing; the rerun renders exactly that shard and
+    # assembles an identical store
     (work / "results" / "dictionary" / "shards" / "shard-00001.npz").unlink()
+    shutil.rmtree(store)
     plan = _snakemake(work, "-n", "--configfile", "tiny.yaml", "--quiet", "rules")
     assert any(line.split()[:2] == ["render_shard", "1"] for line in plan.stdout.splitlines()), plan.stdout
     res = _snakemake(work, "--cores", "2", "--configfile", "tiny.yaml")

@@ -1,14 +1,11 @@
-# Local runs (picked up automatically by `snakemake` in this directory).
-# Print the shell commands and reasons of each job.
+# Local runs: Snakemake loads this workflow profile on every invocation, also together with
+# --profile profiles/slurm, so it holds only settings that suit both (memory caps and file-system
+# latency belong to the command line or the cluster profile).
+# Print the shell commands of jobs.
 printshellcmds: true
-# Show why a job is (re)run.
+# Print the logs of failed jobs.
 show-failed-logs: true
 # Keep going with independent jobs when one fails, so a rerun has less to do.
 keep-going: true
-# Re-run jobs whose outputs were left incomplete by an interrupt (render shards are written atomically).
+# Re-run jobs whose outputs were left incomplete by an interrupt (outputs are written atomically).
 rerun-incomplete: true
-# Wait for output files on slow file systems.
-latency-wait: 10
-# Memory available to the scheduler in MB (24 GiB machine, leave room for the system).
-resources:
-  - mem_mb=20000

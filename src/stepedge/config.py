@@ -141,12 +141,22 @@ class RenderSettings:
     seed: int
     shard_size: int
     threads: int
+    paths_per_set: int = 262_144
+    passes: int = 16
+    rr_depth: int = 1_000_000
+
+    #: keys that only one of the integrators reads
+    _VOLPATH_ONLY = ("spp", "spp_per_pass")
+    _FAST_ONLY = ("paths_per_set", "passes", "rr_depth")
 
     def determining(self) -> dict[str, Any]:
-        """The settings that determine a record's bytes (not shard_size, not threads)."""
+        """The settings that determine a record's bytes (not shard_size, not threads, not the other
+        integrator's keys)."""
         d = dataclasses.asdict(self)
         d.pop("shard_size")
         d.pop("threads")
+        for key in (self._FAST_ONLY if self.integrator == "volpath" else self._VOLPATH_ONLY):
+            d.pop(key)
         return d
 
 
@@ -155,7 +165,11 @@ class Config:
     setup: Setup
     grid: Grid
     render: RenderSettings
-    calibration_path: str | None
+    materials: tuple[str, ...]
+    samples_path: str | None
+    sample_input: str
+    calibration_sheet_path: str | None
+    albedo_source: str
     raw: Mapping[str, Any]
 
 
@@ -202,7 +216,8 @@ def load_config(data: Mapping[str, Any] | None, base_dir: str | Path = ".") -> C
     ------
     ConfigError
         Naming the key and the problem: an unknown key, a value of the wrong type or out of range,
-        an empty or non-increasing grid, a ring with theta_min >= theta_max, or a missing file.
+        an empty or non-increasing grid, a ring with theta_min >= theta_max, or a missing sample
+        or calibration sheet.
     """
     raw: dict[str, Any] = copy.deepcopy(dict(data or {}))
     schema = load_schema()
@@ -225,17 +240,29 @@ def load_config(data: Mapping[str, Any] | None, base_dir: str | Path = ".") -> C
             if abs(steps - round(steps)) > 1e-6:
                 raise ConfigError(f"setup.illumination.{key}: must be a multiple of {RING_RESOLUTION_DEG} deg, "
                                   f"got {ill[key]}")
+    if r["integrator"] == "fast" and r["paths_per_set"] % r["passes"]:
+        raise ConfigError(f"render.paths_per_set ({r['paths_per_set']}) must be a multiple of render.passes "
+                          f"({r['passes']})")
+    if r["integrator"] == "fast" and s["reflector"]["roughness"] > 0:
+        raise ConfigError(f"setup.reflector.roughness ({s['reflector']['roughness']}) must be 0 with "
+                          "render.integrator: fast (a glossy reflector's BSDF depends on its albedo, which the "
+                          "fast renderer factors out of the paths); use render.integrator: volpath")
     if r["spp"] % r["spp_per_pass"]:
         raise ConfigError(f"render.spp ({r['spp']}) must be a multiple of render.spp_per_pass "
                           f"({r['spp_per_pass']})")
-    calibration_path = s["reflector"]["calibration"]
-    if calibration_path is not None:
-        p = Path(calibration_path)
-        if not p.is_absolute():
-            p = Path(base_dir) / p
-        if not p.is_file():
-            raise ConfigError(f"setup.reflector.calibration: file {p} does not exist")
-        calibration_path = str(p)
+    paths: dict[str, str | None] = {}
+    for key in ("samples", "calibration_sheet"):
+        value = raw[key]
+        if value is not None:
+            p = Path(value)
+            if not p.is_absolute():
+                p = Path(base_dir) / p
+            if not p.is_file():
+                raise ConfigError(f"{key}: file {p} does not exist")
+            value = str(p)
+        paths[key] = value
+    if s["reflector"]["albedo_source"] == "calibration" and paths["calibration_sheet"] is None:
+        raise ConfigError("setup.reflector.albedo_source: 'calibration' needs a calibration_sheet")
 
     setup = Setup(
         glass_slip=GlassSlip(**s["glass_slip"]),
@@ -253,7 +280,10 @@ def load_config(data: Mapping[str, Any] | None, base_dir: str | Path = ".") -> C
     )
     grid = Grid(*(tuple(float(v) for v in gr[k]) for k in ("t_mm", "g", "mu_per_mm", "alpha")))
     render = RenderSettings(**r)
-    return Config(setup=setup, grid=grid, render=render, calibration_path=calibration_path, raw=raw)
+    return Config(setup=setup, grid=grid, render=render, materials=tuple(raw["materials"]),
+                  samples_path=paths["samples"], sample_input=raw["sample_input"],
+                  calibration_sheet_path=paths["calibration_sheet"],
+                  albedo_source=s["reflector"]["albedo_source"], raw=raw)
 
 
 def read_config_file(path: str | Path) -> Config:

@@ -6,6 +6,157 @@ description: >
 type: object
 additionalProperties: false
 properties:
+  materials:
+    description: Names of the materials measured; the sample sheet may name no others.
+    type: array
+    minItems: 1
+    uniqueItems: true
+    items: {type: string, pattern: "^[A-Za-z0-9_-]+$"}
+    default: [Cyan, Magenta, Yellow, BlackPlus, PureWhite]
+  material_codes:
+    description: Short codes of the materials for the Table 1 layout (a material without one is shown by its name).
+    type: object
+    additionalProperties: {type: string}
+    default: {Cyan: C, Magenta: M, Yellow: Y, BlackPlus: K, PureWhite: W}
+  samples:
+    description: "Sample sheet (TSV: material, thickness_mm, capture, path to the raw file or to a profile CSV); null for a dictionary-only run."
+    type: ["string", "null"]
+    default: config/samples.tsv
+  sample_input:
+    description: "What the sample sheet's paths point at: 'raw' photographs or 'profiles' extracted elsewhere (CSV: x_mm, R, G, B)."
+    type: string
+    enum: [raw, profiles]
+    default: raw
+  calibration_sheet:
+    description: "Calibration sheet (YAML: colour_checker, flat_field, reflector raw files, square_mm, checker_corners_px); null when no photographs are calibrated."
+    type: ["string", "null"]
+    default: config/calibration.yaml
+  calibration:
+    description: Settings of the calibration stage (Sect. 5.2).
+    type: object
+    default: {}
+    additionalProperties: false
+    properties:
+      grid_rows: {description: Rows of colour-checker patches., type: integer, minimum: 1, default: 4}
+      grid_cols: {description: Columns of colour-checker patches., type: integer, minimum: 1, default: 6}
+      patch_window_fraction: {description: Side of the averaging window as a fraction of the patch spacing., type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5}
+      camera_sensitivities: {description: "Camera spectral sensitivities (a key of colour.MSDS_CAMERA_SENSITIVITIES) used to turn the checker's reference spectra into camera-RGB reflectances.", type: string, default: "Nikon 5100 (NPL)"}
+      illuminant: {description: Illuminant (a key of colour.SDS_ILLUMINANTS) of the reference reflectances., type: string, default: D55}
+      linearity_warn_deviation: {description: Worst deviation of a neutral patch from the linear fit above which a warning is given., type: number, exclusiveMinimum: 0, default: 0.01}
+      linearity_max_deviation: {description: Worst deviation above which the camera response is refused as non-linear (e.g. a gamma-encoded image)., type: number, exclusiveMinimum: 0, default: 0.03}
+      linearity_min_r_squared: {description: Smallest R-squared of the neutral-patch linear fit accepted., type: number, minimum: 0, maximum: 1, default: 0.999}
+      flat_sigma_px: {description: Gaussian smoothing of the flat-field map in pixels., type: number, exclusiveMinimum: 0, default: 8.0}
+      flat_region_mm: {description: Side of the central measurement region in mm., type: number, exclusiveMinimum: 0, default: 10.0}
+      flat_region_centre_px: {description: "Centre [x, y] of the measurement region in pixels; null for the image centre.", type: ["array", "null"], items: {type: number}, minItems: 2, maxItems: 2, default: null}
+      flat_max_deviation: {description: Largest mean absolute relative deviation of the flat field allowed in the measurement region (the paper's 1 %)., type: number, exclusiveMinimum: 0, default: 0.01}
+      reflector_margin_fraction: {description: Margin kept from checkerboard square borders when averaging albedos (fraction of a square)., type: number, minimum: 0, exclusiveMaximum: 0.5, default: 0.15}
+      reflector_trim: {description: Fraction trimmed at each end for the robust albedo mean., type: number, minimum: 0, exclusiveMaximum: 0.5, default: 0.1}
+  profile:
+    description: Settings of profile extraction (Sect. 4, 5.5); the crop and pixel grid are those of setup.record.
+    type: object
+    default: {}
+    additionalProperties: false
+    properties:
+      average: {description: "Robust average along the edge: 'trimmed' mean or 'median'.", type: string, enum: [trimmed, median], default: trimmed}
+      trim_fraction: {description: Fraction of rows trimmed at each end for the trimmed mean., type: number, minimum: 0, exclusiveMaximum: 0.5, default: 0.2}
+      crop_centre_y_px: {description: "Row on which the crop is centred; null for the image centre.", type: ["number", "null"], default: null}
+      max_angle_deg: {description: Largest edge tilt searched in degrees., type: number, exclusiveMinimum: 0, maximum: 45, default: 10.0}
+      edge_window_px: {description: Half-width in pixels of the per-row window used to refine the edge., type: integer, minimum: 2, default: 8}
+      interpolation_order: {description: Spline order of the rectifying resampling., type: integer, minimum: 0, maximum: 5, default: 1}
+      sd: {description: "Disagreement of the captures of one sample: 'std' (between-capture standard deviation) or 'sem' (standard error of their mean).", type: string, enum: [std, sem], default: std}
+  fit:
+    description: The dictionary fit (Sect. 4.2, 5.6, 6).
+    type: object
+    default: {}
+    additionalProperties: false
+    properties:
+      lambda: {description: "Weight of the gradient term of the profile distance, Eq. 2 (gradients in 1/mm).", type: number, minimum: 0, default: 20.0}
+      n_runner_up: {description: Records listed per fit (best first)., type: integer, minimum: 1, default: 5}
+      gamma:
+        description: The global scale gamma of the measured profiles (Eq. 1, 3).
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          mode: {description: "'search' (linear search of Eq. 3 over [min, max]) or 'fixed' (use value).", type: string, enum: [search, fixed], default: search}
+          min: {description: Smallest gamma searched., type: number, exclusiveMinimum: 0, default: 0.8}
+          max: {description: Largest gamma searched., type: number, exclusiveMinimum: 0, default: 1.0}
+          step: {description: Step of the gamma search., type: number, exclusiveMinimum: 0, default: 0.001}
+          value: {description: Gamma when mode is 'fixed'., type: number, exclusiveMinimum: 0, default: 1.0}
+      g:
+        description: The anisotropy the reported fits are constrained to (Eq. 4).
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          mode: {description: "'select' (the dictionary g minimising the global error, Eq. 4), 'fixed' (value) or 'free' (unconstrained).", type: string, enum: [select, fixed, free], default: select}
+          value: {description: "g when mode is 'fixed' (a g of the dictionary); null otherwise.", type: ["number", "null"], default: null}
+      flat:
+        description: Detection of channels too flat to discriminate (Sect. 6).
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          noise_factor: {description: A neighbouring record closer than this many noise distances is indistinguishable., type: number, exclusiveMinimum: 0, default: 1.0}
+          mu_factor: {description: The probed neighbours sit at mu times and over this factor., type: number, exclusiveMinimum: 1, default: 1.25}
+          coalbedo_factor: {description: The probed neighbours sit at (1 - alpha) times and over this factor., type: number, exclusiveMinimum: 1, default: 2.0}
+          axes: {description: "Flat axes that flag a channel, of 'mu' and 'coalbedo'.", type: array, items: {type: string, enum: [mu, coalbedo]}, minItems: 1, uniqueItems: true, default: [mu]}
+      gradient:
+        description: Wavelet estimator of the gradient magnitudes in Eq. 2.
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          wavelet: {description: Wavelet of the stationary wavelet transform (PyWavelets name)., type: string, default: sym4}
+          level: {description: Decomposition levels., type: integer, minimum: 1, default: 4}
+          threshold_sigmas: {description: Shrinkage threshold in units of the estimated noise sigma., type: number, minimum: 0, default: 3.0}
+  export:
+    description: Export of the fitted materials as Mitsuba 3 media.
+    type: object
+    default: {}
+    additionalProperties: false
+    properties:
+      scene_unit_mm: {description: Length of one scene unit in mm (sigma_t = mu_per_mm * scene_unit_mm)., type: number, exclusiveMinimum: 0, default: 1.0}
+  robustness:
+    description: "Setup sensitivity study (Sect. 6.1, Fig. 11): a second dictionary at one g over a (mu, alpha) grid shown over (mu_a, mu_s), with +/- differential profiles along setup parameters; rules robustness_render and robustness_analyse."
+    type: object
+    default: {}
+    additionalProperties: false
+    properties:
+      size: {description: "Layout: 'demo' (4 t x 5 mu x 5 alpha, 16384 paths per set, a few minutes on 2 cores) or 'paper' (4 t x 25 mu x 20 alpha = 2000 records, 30k profiles, 262144 paths per set). Explicit keys below override it.", type: string, enum: [demo, paper], default: demo}
+      g: {description: Henyey-Greenstein anisotropy of the study's dictionary., type: number, exclusiveMinimum: -1, exclusiveMaximum: 1, default: 0.4}
+      t_mm: {description: Sample thicknesses in mm (columns of Fig. 11)., type: array, minItems: 1, items: {type: number, exclusiveMinimum: 0}, default: [0.1, 0.2, 0.5, 1.0]}
+      mu_per_mm: {description: "Extinction axis (1/mm, increasing); null: the layout's (geometric, 1-30 /mm). One path set per (t, mu) serves the whole alpha axis.", type: ["array", "null"], items: {type: number, exclusiveMinimum: 0}, minItems: 1, default: null}
+      alpha: {description: "Albedo axis (increasing, in (0, 1]); null: the layout's (even in logit alpha, 0.5-0.999 demo, 0.5-0.9995 paper).", type: ["array", "null"], items: {type: number, exclusiveMinimum: 0, maximum: 1}, minItems: 1, default: null}
+      paths_per_set: {description: "Fast renderer paths per path set; null: the layout's (demo 16384, paper 262144). A multiple of passes.", type: ["integer", "null"], minimum: 2, default: null}
+      passes: {description: "Independent passes per path set (batch-means stderr, and the half-sample Monte Carlo floor); null: the layout's (demo 4, paper 16).", type: ["integer", "null"], minimum: 2, default: null}
+      volpath_spp: {description: "Samples per pixel of the records rendered with stock volpath (every profile with a reflector roughness > 0, which the fast renderer refuses); null: the layout's (demo 32, paper 1024).", type: ["integer", "null"], minimum: 2, default: null}
+      seed: {description: "Base seed of the study; null: render.seed. Every profile of a (t, mu) uses the base's seed (common random numbers).", type: ["integer", "null"], minimum: 0, maximum: 4294967295, default: null}
+      perturbed: {description: Setup parameters perturbed (rows of Fig. 11)., type: array, minItems: 1, uniqueItems: true, items: {type: string, enum: [gel_thickness, gel_ior, reflector_white, reflector_black, reflector_roughness, sample_roughness, sample_thickness]}, default: [gel_thickness, gel_ior, reflector_white, reflector_black, reflector_roughness, sample_roughness, sample_thickness]}
+      deltas:
+        description: "Perturbation (+ and -) of each parameter, from its base value, clamped to its bounds (roughness and albedo in [0, 1], IOR > 1, lengths > 0); albedo deltas apply to every channel."
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          gel_thickness: {description: Gel layer thickness delta in mm., type: number, minimum: 0, default: 0.01}
+          gel_ior: {description: Gel refractive index delta., type: number, minimum: 0, default: 0.02}
+          reflector_white: {description: White reflector albedo delta., type: number, minimum: 0, default: 0.01}
+          reflector_black: {description: Black reflector albedo delta., type: number, minimum: 0, default: 0.01}
+          reflector_roughness: {description: Reflector GGX roughness delta., type: number, minimum: 0, default: 0.05}
+          sample_roughness: {description: Sample surface GGX roughness delta., type: number, minimum: 0, default: 0.02}
+          sample_thickness: {description: Sample thickness delta in mm., type: number, minimum: 0, default: 0.02}
+      reflector_roughness_base: {description: "Base reflector roughness of the reflector-roughness row only; null: setup.reflector.roughness. With a Lambertian base (0) the + side compares it with a coated (roughplastic) reflector; e.g. 0.15 (the paper's estimate) studies the roughness of a coated reflector.", type: ["number", "null"], minimum: 0, maximum: 1, default: null}
+      noise_correction: {description: "Remove each differential's Monte Carlo floor (Eq. 2 of a signal-free null difference from the two half-samples) in quadrature from both norms of Eq. 2 before normalising.", type: boolean, default: true}
+      target:
+        description: The profile distance to stay below, for the required accuracies (target / sensitivity, first order).
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          mode: {description: "'noise': per record, the Eq. 2 distance white noise of noise_sigma per pixel produces on the base profile; 'fixed': distance.", type: string, enum: [noise, fixed], default: noise}
+          distance: {description: Target distance when mode is 'fixed'., type: number, exclusiveMinimum: 0, default: 0.05}
+          noise_sigma: {description: Per-pixel noise (reflectance factor) of a measured profile when mode is 'noise'., type: number, exclusiveMinimum: 0, default: 0.002}
   setup:
     description: The virtual copy of the measurement stack, top to bottom glass slip, gel, sample, gel, reflector.
     type: object
@@ -46,7 +197,7 @@ properties:
           black_rgb: {description: Linear RGB albedo of the black squares (Sect. 5.2)., type: array, items: {type: number, minimum: 0, maximum: 1}, minItems: 3, maxItems: 3, default: [0.024, 0.023, 0.026]}
           roughness: {description: GGX roughness of the reflector's glossy coating (0 = ideal Lambertian; the paper estimates 0.15)., type: number, minimum: 0, maximum: 1, default: 0.0}
           coating_ior: {description: Refractive index of the reflector's glossy coating when roughness > 0., type: number, exclusiveMinimum: 1, default: 1.5}
-          calibration: {description: "Path of a calibration JSON (written by the calibration rule) whose reflector albedos replace white_rgb and black_rgb; null to use the values above.", type: ["string", "null"], default: null}
+          albedo_source: {description: "Where the dictionary's reflector albedos come from: 'config' (white_rgb and black_rgb above) or 'calibration' (the calibration rule's measurement of the bare reflector, Sect. 5.2; the dictionary then depends on the calibration).", type: string, enum: [config, calibration], default: config}
       illumination:
         description: Diffuse illumination at infinity. 'ring' is a band of polar angles around the camera axis, like the paper's toroidal emitter at about 45 degrees; it sends no specular reflection into the camera. 'constant' is a uniform environment.
         type: object
@@ -87,10 +238,13 @@ properties:
     additionalProperties: false
     properties:
       variant: {description: "Mitsuba variant: llvm_ad_rgb (default, vectorised CPU), scalar_rgb (fallback) or cuda_ad_rgb.", type: string, enum: [llvm_ad_rgb, scalar_rgb, cuda_ad_rgb], default: llvm_ad_rgb}
-      integrator: {description: "Renderer: volpath (Mitsuba's stock volumetric path tracer, the reference).", type: string, enum: [volpath], default: volpath}
-      spp: {description: Samples per pixel of a record (the paper used 250000)., type: integer, minimum: 1, default: 4096}
-      spp_per_pass: {description: Samples per pixel traced in one pass; passes are checked for NaN samples and accumulated in float64., type: integer, minimum: 1, default: 1024}
-      max_depth: {description: Longest path in scattering events plus surface interactions; Russian roulette is off., type: integer, minimum: 2, default: 1024}
+      integrator: {description: "Renderer: fast (one path set per (t, g, mu) gives the whole alpha axis and all channels through albedo reuse and shift invariance; needs a Lambertian reflector, see stepedge.fastpath) or volpath (Mitsuba's stock volumetric path tracer, one record at a time: the reference).", type: string, enum: [volpath, fast], default: volpath}
+      spp: {description: "volpath: samples per pixel of a record (the paper used 250000).", type: integer, minimum: 1, default: 4096}
+      spp_per_pass: {description: "volpath: samples per pixel traced in one pass; passes are checked for NaN samples and accumulated in float64.", type: integer, minimum: 1, default: 1024}
+      max_depth: {description: "Longest path, counted as in Mitsuba's volpath: medium scattering events plus surface interactions (interfaces and reflector, the first refraction included); a path contributes only if it escapes with fewer. Both integrators.", type: integer, minimum: 2, default: 1024}
+      paths_per_set: {description: "fast: paths traced per path set, i.e. per (t, g, mu) job; every path contributes to every pixel, alpha and channel, so this is roughly the volpath-equivalent samples per pixel of each record. A multiple of passes.", type: integer, minimum: 2, default: 262144}
+      passes: {description: "fast: a path set is traced in this many independent passes (own seed each); the standard error comes from the spread of the pass means (batch means), so use at least 8.", type: integer, minimum: 2, default: 16}
+      rr_depth: {description: "fast: Russian roulette starts after this depth, with a survival probability from the albedo-free throughput and the grid's largest albedo (independent of the record's alpha and of the reflector colour; unbiased). A value >= max_depth switches it off (as for volpath here).", type: integer, minimum: 1, default: 1000000}
       seed: {description: Base seed; each record's seed derives from it and the record's grid coordinates., type: integer, minimum: 0, maximum: 4294967295, default: 1}
-      shard_size: {description: Records per render job (does not change the result)., type: integer, minimum: 1, default: 8}
+      shard_size: {description: "Records per render job with volpath; path sets (t, g, mu), each the whole alpha axis, per render job with fast. Does not change the result.", type: integer, minimum: 1, default: 8}
       threads: {description: Threads of one render job (does not change the result)., type: integer, minimum: 1, default: 1}

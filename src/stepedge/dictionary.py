@@ -1,15 +1,19 @@
 """The material dictionary (paper Sect. 5.3): grid, shards, seeds, the Zarr store and its provenance.
 
 Records are enumerated in C order over (t, g, mu, alpha). A shard is a contiguous run of
-``render.shard_size`` records; each is rendered by one job into a shard file (``.npz``, written
+records: ``render.shard_size`` records for the stock ``volpath`` renderer, ``render.shard_size``
+path sets for the fast renderer (:mod:`stepedge.fastpath`), where one path set is one (t, g, mu)
+with its whole alpha axis. Each shard is rendered by one job into a shard file (``.npz``, written
 atomically) that carries the digest of everything that determines the records. Assembly checks
 every shard (readable, same digest, the expected records, finite values) and writes one chunked
 Zarr v3 store with named dimensions (t, g, mu, alpha, channel, pixel), coordinate arrays and the
 full provenance in its attributes. The store is written under a temporary name and renamed only
 when complete, with ``complete: true`` set last, so a store that looks complete is complete.
 
-A record's seed derives from the base seed and the record's own coordinates
-(:func:`record_seed`), so the store's bytes do not depend on the shard size or the core count.
+A record's seed derives from the base seed and the record's own coordinates (:func:`record_seed`;
+for the fast renderer a path set's seed from the base seed and (t, g, mu),
+:func:`stepedge.fastpath.set_seed`), so the store's bytes do not depend on the shard size or the
+core count.
 """
 
 from __future__ import annotations
@@ -39,6 +43,8 @@ __all__ = [
     "record_coordinates",
     "record_seed",
     "shard_ranges",
+    "config_shard_ranges",
+    "records_per_shard",
     "n_shards",
     "software_versions",
     "provenance",
@@ -73,8 +79,19 @@ def shard_ranges(n_records: int, shard_size: int) -> list[tuple[int, int]]:
     return [(s, min(s + shard_size, n_records)) for s in range(0, n_records, shard_size)]
 
 
+def records_per_shard(config: Config) -> int:
+    """Records in a full shard: shard_size records (volpath) or shard_size whole alpha axes (fast)."""
+    r = config.render
+    return r.shard_size * len(config.grid.alpha) if r.integrator == "fast" else r.shard_size
+
+
+def config_shard_ranges(config: Config) -> list[tuple[int, int]]:
+    """Half-open flat-index ranges of the shards of this configuration."""
+    return shard_ranges(config.grid.size, records_per_shard(config))
+
+
 def n_shards(config: Config) -> int:
-    return len(shard_ranges(config.grid.size, config.render.shard_size))
+    return len(config_shard_ranges(config))
 
 
 def software_versions() -> dict[str, str]:
@@ -88,14 +105,34 @@ def software_versions() -> dict[str, str]:
     return out
 
 
+#: Modules whose code determines the records' values: their source is hashed into the provenance, so
+#: that a change of the renderer invalidates stores even without a version bump.
+RECORD_MODULES = ("config", "setup", "scene", "render", "fastpath")
+
+
+def code_digest() -> str:
+    """SHA-256 over the source of :data:`RECORD_MODULES` (the ones present)."""
+    from importlib import resources as ir
+
+    h = hashlib.sha256()
+    for name in RECORD_MODULES:
+        res = ir.files("stepedge").joinpath(f"{name}.py")
+        if res.is_file():
+            h.update(name.encode() + b"\0" + res.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
 def provenance(config: Config) -> dict[str, Any]:
     """Everything that determines the records' bytes, as JSON-compatible data."""
     return {
         "setup": dataclasses.asdict(config.setup),
         "grid": dataclasses.asdict(config.grid),
         "render": config.render.determining(),
-        "seed_rule": "record seed = sha256('base|t|g|mu|alpha')[:4] LE; pass k seed = sha256('record|pass|k')[:4] LE",
+        "seed_rule": ("path set seed = sha256('base|fast|t|g|mu')[:4] LE; pass k seed = sha256('set|pass|k')[:4] LE"
+                      if config.render.integrator == "fast" else
+                      "record seed = sha256('base|t|g|mu|alpha')[:4] LE; pass k seed = sha256('record|pass|k')[:4] LE"),
         "versions": software_versions(),
+        "code": code_digest(),
     }
 
 
@@ -120,22 +157,38 @@ def _atomic_savez(path: Path, **arrays: Any) -> None:
 
 
 def render_shard(config: Config, shard_index: int, out_path: str | Path) -> None:
-    """Render the records of one shard with a scene loaded once, and write the shard file atomically."""
-    from stepedge.render import RecordRenderer
+    """Render the records of one shard with a scene loaded once, and write the shard file atomically.
 
-    ranges = shard_ranges(config.grid.size, config.render.shard_size)
+    volpath renders record by record; the fast renderer traces one path set per (t, g, mu) of the
+    shard and fills that set's whole alpha axis from it (``nan_samples`` then counts the set's
+    dropped paths).
+    """
+    ranges = config_shard_ranges(config)
     if not 0 <= shard_index < len(ranges):
         raise DictionaryError(f"shard {shard_index} does not exist: the grid has {len(ranges)} shards")
     start, stop = ranges[shard_index]
-    renderer = RecordRenderer(config.setup, config.render)
     n_pix = config.setup.record.pixels
     mean = np.empty((stop - start, 3, n_pix), np.float32)
     stderr = np.empty_like(mean)
     nan_samples = np.empty(stop - start, np.int64)
-    for i, flat in enumerate(range(start, stop)):
-        t, g, mu, alpha = record_coordinates(config.grid, flat)
-        result = renderer.render(t, mu, alpha, g, record_seed(config.render.seed, t, g, mu, alpha))
-        mean[i], stderr[i], nan_samples[i] = result.mean, result.stderr, result.nan_samples
+    if config.render.integrator == "fast":
+        from stepedge.fastpath import FastRenderer, set_seed
+
+        renderer = FastRenderer(config.setup, config.render, config.grid.alpha)
+        n_alpha = len(config.grid.alpha)
+        for i in range(0, stop - start, n_alpha):
+            t, g, mu, _ = record_coordinates(config.grid, start + i)
+            res = renderer.render_set(t, mu, g, set_seed(config.render.seed, t, g, mu))
+            mean[i:i + n_alpha], stderr[i:i + n_alpha] = res.mean, res.stderr
+            nan_samples[i:i + n_alpha] = res.nan_paths
+    else:
+        from stepedge.render import RecordRenderer
+
+        renderer = RecordRenderer(config.setup, config.render)
+        for i, flat in enumerate(range(start, stop)):
+            t, g, mu, alpha = record_coordinates(config.grid, flat)
+            result = renderer.render(t, mu, alpha, g, record_seed(config.render.seed, t, g, mu, alpha))
+            mean[i], stderr[i], nan_samples[i] = result.mean, result.stderr, result.nan_samples
     _atomic_savez(Path(out_path), digest=np.array(setup_digest(config)), flat_index=np.arange(start, stop),
                   mean=mean, stderr=stderr, nan_samples=nan_samples, variant=np.array(renderer.variant))
 
@@ -164,7 +217,7 @@ def read_shard(path: str | Path, digest: str, start: int, stop: int, n_pixels: i
 
 
 def _iter_shards(config: Config, shard_paths: Sequence[str | Path]) -> Iterator[tuple[int, int, dict[str, np.ndarray]]]:
-    ranges = shard_ranges(config.grid.size, config.render.shard_size)
+    ranges = config_shard_ranges(config)
     if len(shard_paths) != len(ranges):
         raise DictionaryError(f"expected {len(ranges)} shard files, got {len(shard_paths)}")
     digest = setup_digest(config)
@@ -232,7 +285,8 @@ def assemble_store(config: Config, shard_paths: Sequence[str | Path], store_path
             "channels": list(CHANNELS),
             "reflector_white_rgb": list(config.setup.reflector.white_rgb),
             "reflector_black_rgb": list(config.setup.reflector.black_rgb),
-            "spp": config.render.spp,
+            "spp": (config.render.paths_per_set if config.render.integrator == "fast" else config.render.spp),
+            "integrator": config.render.integrator,
             "base_seed": config.render.seed,
             "provenance": prov,
             "digest": setup_digest(config),

@@ -61,14 +61,22 @@ def select_variant(variant: str = DEFAULT_VARIANT) -> str:
 
 
 def ring_bitmap(theta_min_deg: float, theta_max_deg: float) -> np.ndarray:
-    """Lat-long table (rows = polar angle from the pole, 0..180 deg) of a unit-radiance ring.
+    """Lat-long table of a unit-radiance ring: rows are polar angles from the pole, 0..180 deg.
 
-    Rows are RING_RESOLUTION_DEG tall and the ring's limits fall on row boundaries, so the
-    envmap's bilinear lookup places the 50 % crossing exactly at theta_min and theta_max.
+    Mitsuba's ``envmap`` treats row i as a sample at theta = 180 deg * i / (rows - 1) and interpolates
+    linearly between rows. With rows every RING_RESOLUTION_DEG, the ring's limits fall on rows, which
+    get the value 1/2 (a limit on a pole, 0 or 180 deg, gets 1): the radiance then ramps linearly and symmetrically through 1/2 exactly at
+    theta_min and theta_max, and the ring's irradiance equals that of the sharp ring to second order
+    in the row spacing (so :func:`stepedge.setup.white_reference` holds).
     """
-    rows = int(round(180.0 / RING_RESOLUTION_DEG))
-    centre = (np.arange(rows) + 0.5) * RING_RESOLUTION_DEG
-    band = ((centre > theta_min_deg) & (centre < theta_max_deg)).astype(np.float32)
+    rows = int(round(180.0 / RING_RESOLUTION_DEG)) + 1
+    lo = int(round(theta_min_deg / RING_RESOLUTION_DEG))
+    hi = int(round(theta_max_deg / RING_RESOLUTION_DEG))
+    band = np.zeros(rows, np.float32)
+    band[lo + 1:hi] = 1.0
+    # a limit on a pole is no boundary: the pole row belongs to the ring whole
+    band[lo] = 1.0 if lo == 0 else 0.5
+    band[hi] = 1.0 if hi == rows - 1 else 0.5
     return np.repeat(band[:, None, None], 3, axis=2).repeat(8, axis=1)
 
 

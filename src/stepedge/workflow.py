@@ -17,12 +17,27 @@ from typing import Any, Callable, Mapping
 
 from stepedge.config import Config, ConfigError, load_config
 from stepedge.dictionary import n_shards, setup_digest
+from stepedge.samples import load_calibration_sheet, load_sample_sheet
 
-__all__ = ["Plan", "make_plan", "plan_or_exit", "run_logged", "PATHS_PER_SECOND_PER_THREAD"]
+__all__ = ["code_version", "CALIBRATION_JSON", "FLAT_FIELD_NPZ", "Plan", "make_plan", "plan_or_exit", "run_logged", "PATHS_PER_SECOND_PER_THREAD",
+           "FAST_EVENTS_PER_SECOND_PER_THREAD", "fast_events_per_path"]
 
 #: Measured throughput of stock volpath on this kind of machine (paths/s per thread, moderate record);
 #: used only to size the ``runtime`` resource of render jobs.
 PATHS_PER_SECOND_PER_THREAD = 40_000.0
+
+#: Measured throughput of the fast renderer (stepedge.fastpath, llvm_ad_rgb, this machine): path events
+#: (scatterings plus surface interactions) per second and thread; sizes its render jobs' runtime.
+FAST_EVENTS_PER_SECOND_PER_THREAD = 2.5e6
+
+
+def fast_events_per_path(mu_t: float, max_depth: int) -> float:
+    """Mean events of one fast-renderer path for optical thickness mu*t (a fit to measurements, g in 0-0.8)."""
+    return min(float(max_depth), 10.0 + 8.0 * mu_t + 0.05 * mu_t ** 2)
+
+
+CALIBRATION_JSON = "results/calibration/calibration.json"
+FLAT_FIELD_NPZ = "results/calibration/flat_field.npz"
 
 
 @dataclass(frozen=True)
@@ -34,6 +49,61 @@ class Plan:
     render_mem_mb: int
     render_runtime_min: int
     assemble_mem_mb: int
+    calibration_files: dict[str, str]
+    material_files: dict[str, tuple[str, ...]]
+
+    @property
+    def materials(self) -> tuple[str, ...]:
+        """Materials the sample sheet has rows for, in config order."""
+        return tuple(m for m in self.config.materials if m in self.material_files)
+
+    def params(self, *sections: str) -> dict[str, Any]:
+        """The configuration a rule needs: only ``sections`` (and the calibration sheet), so that a
+        change elsewhere in the config does not rerun the rule. Unlisted sheets are left out."""
+        raw = self.config.raw
+        out: dict[str, Any] = {"samples": None, "calibration_sheet": raw["calibration_sheet"]}
+        for key in sections:
+            if "." in key:
+                top, sub = key.split(".", 1)
+                out.setdefault(top, {})[sub] = raw[top][sub]
+            else:
+                out[key] = raw[key]
+        return out
+
+    @property
+    def default_targets(self) -> list[str]:
+        """What `snakemake` builds by default: the dictionary, and the measurement when there are samples."""
+        targets = ["results/dictionary/dictionary.zarr", "results/dictionary/fig7_dictionary.png",
+                   "results/robustness/fig11_robustness.png", "results/robustness/ranking.md",
+                   "results/robustness/advice.md"]
+        if self.calibration_files:
+            targets += ["results/calibration/calibration.json"]
+        if self.materials:
+            targets += ["results/table1.csv"]
+            targets += [f"results/materials/{m}/{name}" for m in self.materials
+                        for name in ("fig9_best_fit.png", "fig10_distance_maps.png", "fig4_render_back.png")]
+        return targets
+
+    @property
+    def fit_mem_mb(self) -> int:
+        """The fit holds the dictionary and its gradients in float64, plus a few products of that size."""
+        values = self.config.grid.size * 3 * self.config.setup.record.pixels
+        return int(1000 + 6 * values * 8 / 1e6)
+
+    @property
+    def dictionary_calibration(self) -> list[str]:
+        """The calibration the dictionary depends on (empty when its albedos come from the config)."""
+        return [CALIBRATION_JSON] if self.config.albedo_source == "calibration" else []
+
+    @property
+    def profile_calibration(self) -> dict[str, str]:
+        if self.config.sample_input == "raw":
+            return {"calibration": CALIBRATION_JSON, "flat_field": FLAT_FIELD_NPZ}
+        return {}
+
+    def material_inputs(self, wildcards: Any) -> dict[str, Any]:
+        """Input function of the per-material profile rule: its captures and the calibration."""
+        return {"captures": list(self.material_files[wildcards.material]), **self.profile_calibration}
 
 
 def make_plan(data: Mapping[str, Any]) -> Plan:
@@ -41,22 +111,60 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
     config = load_config(data)
     shards = tuple(f"results/dictionary/shards/shard-{i:05d}.npz" for i in range(n_shards(config)))
     r = config.render
-    lanes = config.setup.record.pixels * r.spp_per_pass
-    # Dr.Jit keeps a few dozen 4-byte values per lane alive during a volpath pass.
-    render_mem_mb = int(1000 + lanes * 400 / 1e6)
-    paths = r.shard_size * r.spp * config.setup.record.pixels
-    runtime_min = max(5, math.ceil(3 * paths / (PATHS_PER_SECOND_PER_THREAD * r.threads) / 60))
+    if r.integrator == "fast":
+        # one pass of paths_per_set/passes lanes: loop state, hit buffer and the k-histograms
+        lanes = r.paths_per_set // r.passes
+        render_mem_mb = int(1000 + lanes * 600 / 1e6)
+        worst = fast_events_per_path(max(config.grid.mu_per_mm) * max(config.grid.t_mm), r.max_depth)
+        seconds = r.shard_size * r.paths_per_set * worst / (FAST_EVENTS_PER_SECOND_PER_THREAD * r.threads)
+        runtime_min = max(5, math.ceil((3 * seconds + 60) / 60))
+    else:
+        lanes = config.setup.record.pixels * r.spp_per_pass
+        # Dr.Jit keeps a few dozen 4-byte values per lane alive during a volpath pass.
+        render_mem_mb = int(1000 + lanes * 400 / 1e6)
+        paths = r.shard_size * r.spp * config.setup.record.pixels
+        runtime_min = max(5, math.ceil(3 * paths / (PATHS_PER_SECOND_PER_THREAD * r.threads) / 60))
     store_mb = config.grid.size * 3 * config.setup.record.pixels * 4 * 2 / 1e6
+    calibration_files: dict[str, str] = {}
+    if config.calibration_sheet_path is not None:
+        sheet = load_calibration_sheet(config.calibration_sheet_path)
+        calibration_files = {"sheet": str(sheet.path), "colour_checker": str(sheet.colour_checker),
+                             "flat_field": str(sheet.flat_field), "reflector": str(sheet.reflector)}
+    material_files: dict[str, tuple[str, ...]] = {}
+    if config.samples_path is not None:
+        samples = load_sample_sheet(config.samples_path, config.materials)
+        if config.sample_input == "raw" and config.calibration_sheet_path is None:
+            raise ConfigError("samples: raw captures need a calibration_sheet")
+        for row in samples.rows:
+            material_files.setdefault(row.material, ())
+            material_files[row.material] += (str(row.path),)
+        for m in material_files:
+            material_files[m] = (str(samples.path), *material_files[m])
     return Plan(config=config, digest=setup_digest(config), shard_paths=shards, render_threads=r.threads,
                 render_mem_mb=render_mem_mb, render_runtime_min=runtime_min,
-                assemble_mem_mb=int(1000 + 3 * store_mb))
+                assemble_mem_mb=int(1000 + 3 * store_mb), calibration_files=calibration_files,
+                material_files=material_files)
+
+
+def code_version(*modules: str) -> str:
+    """``stepedge.__version__`` plus a hash of the named modules' source: a rule whose output depends on
+    library code carries this in its params, so that changing that code (and only that code) reruns it."""
+    import hashlib
+    from importlib import resources
+
+    import stepedge
+
+    h = hashlib.sha256()
+    for name in sorted(set(modules)):
+        h.update(name.encode() + b"\0" + resources.files("stepedge").joinpath(f"{name}.py").read_bytes())
+    return f"{stepedge.__version__}+{h.hexdigest()[:12]}"
 
 
 def plan_or_exit(data: Mapping[str, Any]) -> Plan:
     """:func:`make_plan`, or stop the workflow before any job with the configuration error."""
     try:
         plan = make_plan(data)
-    except ConfigError as exc:
+    except (ConfigError, ValueError, FileNotFoundError) as exc:
         print(f"stepedge: configuration error: {exc}", file=sys.stderr)
         raise SystemExit(1) from None
     g = plan.config.grid

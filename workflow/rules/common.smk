@@ -1,7 +1,6 @@
 # Configuration, validated once against workflow/schemas/config.schema.yaml before any job runs.
 # The helpers live in stepedge.workflow, where they are unit-tested.
-import stepedge
-from stepedge.workflow import plan_or_exit
+from stepedge.workflow import code_version, plan_or_exit
 
 PLAN = plan_or_exit(config)
 

@@ -3,6 +3,8 @@
 
 
 rule render_shard:
+    input:
+        calibration=PLAN.dictionary_calibration,
     output:
         shard="results/dictionary/shards/shard-{shard}.npz",
     log:
@@ -14,9 +16,11 @@ rule render_shard:
         mem_mb=PLAN.render_mem_mb,
         runtime=PLAN.render_runtime_min,
     params:
-        config=config,
+        config=PLAN.params("setup", "grid", "render"),
         digest=PLAN.digest,
-        version=stepedge.__version__,
+        version=code_version(
+            "config", "setup", "scene", "render", "fastpath", "dictionary", "pipeline"
+        ),
     script:
         "../../scripts/render_shard.py"
 
@@ -24,6 +28,7 @@ rule render_shard:
 rule assemble_dictionary:
     input:
         shards=PLAN.shard_paths,
+        calibration=PLAN.dictionary_calibration,
     output:
         store=directory("results/dictionary/dictionary.zarr"),
     log:
@@ -35,9 +40,9 @@ rule assemble_dictionary:
         mem_mb=PLAN.assemble_mem_mb,
         runtime=10,
     params:
-        config=config,
+        config=PLAN.params("setup", "grid", "render"),
         digest=PLAN.digest,
-        version=stepedge.__version__,
+        version=code_version("config", "dictionary", "pipeline"),
     script:
         "../../scripts/assemble_dictionary.py"
 
@@ -60,6 +65,6 @@ rule plot_dictionary:
         mem_mb=2000,
         runtime=10,
     params:
-        version=stepedge.__version__,
+        version=code_version("dictionary", "plots"),
     script:
         "../../scripts/plot_dictionary.py"

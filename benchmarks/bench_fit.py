@@ -1,0 +1,157 @@
+"""Benchmark: the closed-form measurement vs a straightforward one, on a paper-shaped dictionary.
+
+Run from the repository root::
+
+    .venv/bin/python benchmarks/bench_fit.py [--naive-gammas 5] [--repeat 3]
+
+The dictionary is synthetic (tests/synthetic_dictionary.py) with the paper's grid: 38 mu x 41 alpha x
+11 g x 2 t = 34,276 records x 3 channels x 200 px. The measurement is 5 materials x 3 channels x
+2 thicknesses, with gamma searched over [0.8, 1.0] step 0.001 (201 values, Eq. 3), g chosen by Eq. (4),
+and all fits (Eq. 1, at the chosen g and free, with runner-ups and flatness checks).
+
+The straightforward implementation scales the measured profiles by each gamma, re-estimates their
+wavelet gradients and recomputes Eq. (2) against every record pixel by pixel. It is run on a subset of
+the gammas (always including the gamma the fast path selects) and its time extrapolated to all 201.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from stepedge.fit import (  # noqa: E402
+    FitConfig,
+    Measurement,
+    fit_measurements,
+    gamma_grid,
+    profile_distance,
+    validate_measurement,
+    wavelet_gradient_magnitude,
+)
+from synthetic_dictionary import (  # noqa: E402
+    clean_measurement_profiles,
+    make_dictionary,
+    paper_grid,
+)
+
+MATERIALS = {  # Table 1 of the paper, g = 0.4 (channel G values)
+    "Cyan": (4.5, 0.7), "Magenta": (3.0, 0.1), "Yellow": (3.75, 0.995),
+    "BlackPlus": (5.5, 0.35), "PureWhite": (9.0, 0.9997),
+}
+GAMMA_TRUE = 0.913
+NOISE_SD = 0.005
+
+
+def naive_objectives(prepared, measurements, gamma, lambda_):
+    """Eq. (1) objective of every record for every material/channel, recomputed from pixels."""
+    out = []
+    for m in measurements:
+        t_idx = validate_measurement(prepared, m)
+        scaled = gamma * np.asarray(m.profiles, dtype=np.float64)
+        grad = wavelet_gradient_magnitude(scaled, prepared.dx_mm, **prepared.gradient_kwargs())
+        obj = np.zeros((scaled.shape[1], prepared.n_record))
+        for c in range(scaled.shape[1]):
+            for j, ti in enumerate(t_idx):
+                obj[c] += profile_distance(scaled[j, c], prepared.profiles[ti, c], prepared.dx_mm, lambda_,
+                                           grad_pa=grad[j, c], grad_ps=prepared.gradients[ti, c])
+        out.append(obj)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--naive-gammas", type=int, default=5, help="gammas the naive path evaluates")
+    ap.add_argument("--repeat", type=int, default=3, help="repetitions of the fast measurement")
+    args = ap.parse_args()
+
+    from stepedge.fit import prepare_dictionary
+
+    t0 = time.perf_counter()
+    d = make_dictionary(**paper_grid(), seed=1)
+    t1 = time.perf_counter()
+    prepared = prepare_dictionary(d.records, t_mm=d.t_mm, g=d.g, mu_per_mm=d.mu_per_mm, alpha=d.alpha,
+                                  channel=d.channel, x_mm=d.x_mm, stderr=d.stderr)
+    t2 = time.perf_counter()
+    n_rec = prepared.n_record * prepared.t_mm.size
+    print(f"dictionary: {n_rec} records x {len(d.channel)} channels x {d.x_mm.size} px "
+          f"(synthetic, built {t1 - t0:.2f} s; one-time gradient precomputation {t2 - t1:.2f} s)")
+
+    rng = np.random.default_rng(7)
+    ms = []
+    for name, (mu, a) in MATERIALS.items():
+        prof = clean_measurement_profiles(d, mu, a, 0.4) / GAMMA_TRUE
+        prof = prof + NOISE_SD * rng.standard_normal(prof.shape)
+        ms.append(Measurement(name, tuple(float(t) for t in d.t_mm), prof, d.x_mm, np.full(prof.shape, NOISE_SD)))
+    cfg = FitConfig()
+    gammas = gamma_grid(cfg.gamma_min, cfg.gamma_max, cfg.gamma_step)
+    print(f"measurement: {len(ms)} materials x 3 channels x 2 thicknesses, {gammas.size} gammas "
+          f"[{cfg.gamma_min}, {cfg.gamma_max}] step {cfg.gamma_step}, g by Eq. 4, lambda {cfg.lambda_}")
+
+    times = []
+    for _ in range(max(1, args.repeat)):
+        s = time.perf_counter()
+        res = fit_measurements(prepared, ms, cfg)
+        times.append(time.perf_counter() - s)
+    fast = min(times)
+
+    # naive on a subset of gammas, always including the selected one
+    k = max(2, args.naive_gammas)
+    subset = np.unique(np.r_[np.linspace(0, gammas.size - 1, k - 1).round().astype(int),
+                             int(np.argmin(np.abs(gammas - res.gamma)))])
+    s = time.perf_counter()
+    naive = {int(i): naive_objectives(prepared, ms, gammas[i], cfg.lambda_) for i in subset}
+    naive_time = time.perf_counter() - s
+    per_gamma = naive_time / subset.size
+    naive_total = per_gamma * gammas.size
+
+    # the same results?
+    curve = np.array(res.gamma_objective)
+    naive_curve = {i: sum(o.min(axis=1).sum() for o in objs) / gammas[i] for i, objs in naive.items()}
+    curve_rel = max(abs(naive_curve[i] - curve[i]) / curve[i] for i in naive_curve)
+    i_star = int(np.argmin(np.abs(gammas - res.gamma)))
+    naive_best_in_subset = min(naive_curve, key=naive_curve.get)
+    objs = naive[i_star]
+    n_g = prepared.g.size
+    naive_g = np.sum([o.reshape(o.shape[0], n_g, -1).min(axis=2).sum(axis=0) for o in objs], axis=0)
+    ig = int(np.argmin(naive_g))
+    per_g = prepared.n_record // n_g
+    same_fits = True
+    for mi, o in enumerate(objs):
+        for c in range(o.shape[0]):
+            f_con = res.constrained[3 * mi + c]
+            f_free = res.free[3 * mi + c]
+            b_con = ig * per_g + int(np.argmin(o[c, ig * per_g:(ig + 1) * per_g]))
+            b_free = int(np.argmin(o[c]))
+            same_fits &= prepared.parameters(b_con) == (f_con.mu_per_mm, f_con.alpha, f_con.g)
+            same_fits &= prepared.parameters(b_free) == (f_free.mu_per_mm, f_free.alpha, f_free.g)
+            same_fits &= abs(o[c, b_con] - f_con.fit_error) <= 1e-9 * f_con.fit_error
+
+    print()
+    print(f"{'':28s}{'closed form':>14s}{'naive':>16s}{'ratio':>10s}")
+    print(f"{'whole measurement [s]':28s}{fast:14.3f}{naive_total:16.1f}{naive_total / fast:10.0f}x"
+          f"   (naive: {subset.size} gammas in {naive_time:.1f} s, {per_gamma:.2f} s/gamma, x {gammas.size})")
+    print(f"fast runs [s]: {', '.join(f'{t:.3f}' for t in times)} (median {statistics.median(times):.3f}); "
+          f"requirement < 2 s: {'PASS' if fast < 2.0 else 'FAIL'}")
+    print()
+    print(f"gamma selected: {res.gamma:.3f} (injected {GAMMA_TRUE}); naive best of its subset: "
+          f"{gammas[naive_best_in_subset]:.3f}; g selected: fast {res.g_selected}, naive {prepared.g[ig]}")
+    print(f"Eq. 3 objective at the naive gammas, max relative difference: {curve_rel:.2e}")
+    print(f"same best records (constrained and free, all 15 fits) and fit errors to 1e-9: {same_fits}")
+    same = (curve_rel < 1e-9 and same_fits and prepared.g[ig] == res.g_selected
+            and naive_best_in_subset == i_star)
+    print(f"RESULT: both implementations give the same result: {same}")
+    print()
+    for f in res.constrained:
+        print(f"  {f.material:10s} {f.channel}  mu {f.mu_per_mm:6.2f}  alpha {f.alpha:<8g} g {f.g:.2f}  "
+              f"error {f.fit_error:7.4f}  flagged {f.flagged}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,8 @@
+"""Rule calibrate: colour checker, flat field and bare reflector (Sect. 5.2)."""
+
+from stepedge.pipeline import calibrate_stage
+from stepedge.workflow import run_logged
+
+run_logged(snakemake, lambda: calibrate_stage(  # noqa: F821
+    snakemake.params.config, snakemake.output.calibration, snakemake.output.flat_field,  # noqa: F821
+    snakemake.output.linearity, snakemake.output.flat_field_figure))  # noqa: F821

@@ -1,0 +1,67 @@
+"""Write the embedded demo data set (resources/demo/) and its sheets (config/samples.tsv,
+config/calibration.yaml) from the virtual setup at the parameters of the paper's Table 1.
+
+    .venv/bin/python scripts/make_demo_data.py [--table1 PATH] [--paths-per-set N] [--force]
+
+Seeded: a rerun with the same arguments writes the same files. Refuses to overwrite an existing
+resources/demo/ unless --force is given. See resources/demo/README.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    from stepedge.config import load_config
+    from stepedge.demo_data import DemoSpec, read_table1, read_truth_profiles, truth_profiles, write_demo_dataset
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--table1", default=str(REPO.parent / "shared" / "reference" / "table1-vero.csv"),
+                    help="the paper's Table 1 as CSV (material, code, channel, mu_per_mm, alpha, g, ...)")
+    ap.add_argument("--paths-per-set", type=int, default=2_000_000)
+    ap.add_argument("--seed", type=int, default=977)
+    ap.add_argument("--threads", type=int, default=2, help="render threads (does not change the files)")
+    ap.add_argument("--truth-from", help="reuse the truth profiles of an earlier run (truth_profiles.csv) "
+                    "instead of rendering them")
+    ap.add_argument("--force", action="store_true", help="replace an existing resources/demo/")
+    args = ap.parse_args()
+    out = REPO / "resources" / "demo"
+    if out.exists() and not args.force:
+        print(f"{out} exists; pass --force to regenerate it", file=sys.stderr)
+        return 2
+    data = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    data.update({"samples": None, "calibration_sheet": None})
+    data["setup"]["reflector"]["albedo_source"] = "config"
+    data["render"]["integrator"] = "fast"
+    data["render"]["threads"] = args.threads
+    config = load_config(data, base_dir=REPO)
+    materials = read_table1(args.table1)
+    spec = DemoSpec()
+    if args.truth_from:
+        truth = read_truth_profiles(args.truth_from)
+    else:
+        truth = truth_profiles(config, materials, spec.thicknesses_mm, args.paths_per_set, args.seed)
+    tmp = out.with_name(".demo.partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    manifest = write_demo_dataset(tmp, config, materials, truth, spec)
+    if out.exists():
+        shutil.rmtree(out)
+    tmp.rename(out)
+    (REPO / "config" / "samples.tsv").write_text(manifest["samples"])
+    (REPO / "config" / "calibration.yaml").write_text(manifest["calibration"])
+    print(f"wrote {out} ({sum(p.stat().st_size for p in out.rglob('*') if p.is_file()) / 1e6:.1f} MB), "
+          "config/samples.tsv, config/calibration.yaml")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

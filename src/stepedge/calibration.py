@@ -1,0 +1,796 @@
+"""Setup calibration (paper Sect. 5.2): linearity, flat field, reflector, pixel footprint.
+
+Inputs are developed linear images (:func:`stepedge.raw.load_raw`, 0 = black
+level, 1 = white level):
+
+* a colour checker (24 patches, 4 x 6): the six neutral patches are fitted
+  per channel against reference reflectances, ``measured = gain * reference +
+  offset``; gain/offset define the reflectance-factor scale used everywhere
+  downstream (reflectance = (value - offset) / gain). A gamma-encoded or
+  otherwise non-linear image shows as a large worst deviation / low R^2.
+* a flat field (white paper in the sample plane): smoothed relative-intensity
+  map normalised to 1 over the measurement region; the region's mean absolute
+  deviation must stay within ``flat_max_deviation`` (paper: 1 %).
+* the bare checkerboard reflector: white and black reflectance factors and the
+  pixel footprint from the known square size.
+
+Reference reflectances: per-channel band averages of the "ColorChecker N Ohta"
+spectra (``colour.SDS_COLOURCHECKERS``) weighted by camera sensitivity x
+illuminant, default ``colour.MSDS_CAMERA_SENSITIVITIES["Nikon 5100 (NPL)"]``
+and CIE D55 (the paper's lamps are 5500 K). For the near-flat neutral patches
+the choice of camera barely matters (< 0.5 %).
+
+Patch locations are given as the centres of the four corner patches (top-left
+= patch 1 "dark skin", top-right = patch 6 "bluish green", bottom-right =
+patch 24 "black", bottom-left = patch 19 "white"), in developed pixel
+coordinates (x = column, y = row); the other centres follow by homography.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import ndimage, signal, stats
+
+__all__ = [
+    "CalibrationConfig",
+    "Box",
+    "PatchMeasurement",
+    "ChannelLinearity",
+    "FlatField",
+    "PitchEstimate",
+    "ReflectorAlbedo",
+    "Calibration",
+    "PATCH_NAMES",
+    "NEUTRAL_INDICES",
+    "reference_patch_rgb",
+    "homography",
+    "patch_grid_centres",
+    "measure_patches",
+    "fit_linearity",
+    "check_linearity",
+    "centred_box",
+    "flat_field_map",
+    "check_flat_field",
+    "apply_flat_field",
+    "to_reflectance",
+    "estimate_pixel_pitch",
+    "measure_reflector_albedo",
+    "calibrate",
+    "calibrate_from_sheet",
+    "calibration_to_dict",
+    "save_calibration_json",
+    "load_calibration_json",
+    "save_flat_field_npz",
+    "load_flat_field_npz",
+]
+
+CHECKER_NAME = "ColorChecker N Ohta"
+
+
+PATCH_NAMES: tuple[str, ...] = (
+    "dark skin", "light skin", "blue sky", "foliage", "blue flower", "bluish green",
+    "orange", "purplish blue", "moderate red", "purple", "yellow green", "orange yellow",
+    "blue", "green", "red", "yellow", "magenta", "cyan",
+    "white 9.5 (.05 D)", "neutral 8 (.23 D)", "neutral 6.5 (.44 D)", "neutral 5 (.70 D)",
+    "neutral 3.5 (1.05 D)", "black 2 (1.5 D)",
+)  # fmt: skip
+"""Patch names in chart order (row-major, 4 x 6), as in colour's Ohta data."""
+
+NEUTRAL_INDICES: tuple[int, ...] = (18, 19, 20, 21, 22, 23)
+"""Indices of the six neutral patches, white first."""
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """Calibration settings (config section ``calibration``)."""
+
+    grid_rows: int = 4
+    grid_cols: int = 6
+    patch_window_fraction: float = 0.5
+    camera_sensitivities: str = "Nikon 5100 (NPL)"
+    illuminant: str = "D55"
+    linearity_warn_deviation: float = 0.01
+    linearity_max_deviation: float = 0.03
+    linearity_min_r_squared: float = 0.999
+    flat_sigma_px: float = 8.0
+    flat_region_mm: float = 10.0
+    flat_region_centre_px: tuple[float, float] | None = None
+    flat_max_deviation: float = 0.01
+    reflector_margin_fraction: float = 0.15
+    reflector_trim: float = 0.1
+
+    @classmethod
+    def from_mapping(cls, m: Mapping[str, Any] | None) -> CalibrationConfig:
+        """Build from a config mapping, ignoring unknown keys is an error."""
+        m = dict(m or {})
+        known = set(cls.__dataclass_fields__)
+        unknown = set(m) - known
+        if unknown:
+            raise ValueError(f"unknown calibration config keys: {sorted(unknown)}")
+        if m.get("flat_region_centre_px") is not None:
+            m["flat_region_centre_px"] = tuple(float(v) for v in m["flat_region_centre_px"])
+        return cls(**m)
+
+
+@dataclass(frozen=True)
+class Box:
+    """Pixel box [x0, x1) x [y0, y1) (columns, rows)."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+
+    @property
+    def slices(self) -> tuple[slice, slice]:
+        """(row slice, column slice)."""
+        return slice(self.y0, self.y1), slice(self.x0, self.x1)
+
+
+@dataclass(frozen=True)
+class PatchMeasurement:
+    """Per-patch statistics: mean/sd RGB, pixel count, any-NaN (saturated) flag."""
+
+    centres_px: np.ndarray
+    mean_rgb: np.ndarray
+    sd_rgb: np.ndarray
+    n_px: np.ndarray
+    saturated: np.ndarray
+
+
+@dataclass(frozen=True)
+class ChannelLinearity:
+    """Linear fit of one channel: measured = gain * reference + offset.
+
+    ``worst_deviation`` is the largest |residual| / gain over the neutral
+    patches, i.e. in reflectance-factor units.
+    """
+
+    gain: float
+    offset: float
+    r_squared: float
+    worst_deviation: float
+
+
+@dataclass(frozen=True)
+class FlatField:
+    """Smoothed relative-intensity map (1 = mean over the measurement region)."""
+
+    relative: np.ndarray = field(repr=False)
+    region: Box
+    sigma_px: float
+    mean_abs_deviation_rgb: tuple[float, float, float]
+    iso_levels_image: tuple[float, ...]
+    iso_levels_region: tuple[float, ...]
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class PitchEstimate:
+    """Pixel footprint from the checkerboard."""
+
+    pixel_pitch_um: float
+    period_px_x: float
+    period_px_y: float
+    angle_deg: float
+    n_lines_x: int
+    n_lines_y: int
+
+
+@dataclass(frozen=True)
+class ReflectorAlbedo:
+    """White and black reflectance factors of the reflector (per channel)."""
+
+    white_rgb: tuple[float, float, float]
+    black_rgb: tuple[float, float, float]
+    white_sd_rgb: tuple[float, float, float]
+    black_sd_rgb: tuple[float, float, float]
+    n_white: int
+    n_black: int
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """All calibration results; see :func:`calibration_to_dict` for the JSON layout."""
+
+    linearity: tuple[ChannelLinearity, ChannelLinearity, ChannelLinearity]
+    neutral_reference_rgb: np.ndarray
+    neutral_measured_rgb: np.ndarray
+    white_point_rgb: tuple[float, float, float]
+    flat_field: FlatField
+    pitch: PitchEstimate
+    reflector: ReflectorAlbedo
+    square_mm: float
+    config: CalibrationConfig
+    sources: Mapping[str, str]
+
+    @property
+    def gains_rgb(self) -> np.ndarray:
+        return np.array([c.gain for c in self.linearity])
+
+    @property
+    def offsets_rgb(self) -> np.ndarray:
+        return np.array([c.offset for c in self.linearity])
+
+
+# --------------------------------------------------------------------------- references
+
+
+@lru_cache(maxsize=8)
+def _reference_patch_rgb(camera: str, illuminant: str) -> np.ndarray:
+    import colour
+
+    shape = colour.SpectralShape(400, 700, 5)
+    cam = colour.MSDS_CAMERA_SENSITIVITIES[camera].copy().align(shape)
+    ill = colour.SDS_ILLUMINANTS[illuminant].copy().align(shape)
+    weight = cam.values * ill.values[:, None]  # (n_wl, 3)
+    out = []
+    for sd in colour.SDS_COLOURCHECKERS[CHECKER_NAME].values():
+        refl = sd.copy().align(shape).values
+        out.append((refl[:, None] * weight).sum(0) / weight.sum(0))
+    return np.array(out)
+
+
+def reference_patch_rgb(camera: str = "Nikon 5100 (NPL)", illuminant: str = "D55") -> np.ndarray:
+    """Band-averaged reference reflectance of the 24 patches per camera channel.
+
+    Returns
+    -------
+    ndarray, shape (24, 3)
+        sum(R(l) S_c(l) E(l)) / sum(S_c(l) E(l)) for each patch and channel.
+    """
+    return _reference_patch_rgb(camera, illuminant).copy()
+
+
+# --------------------------------------------------------------------------- patches
+
+
+def homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """3x3 projective map taking 4+ points ``src`` (N, 2) onto ``dst`` (N, 2)."""
+    src, dst = np.asarray(src, float), np.asarray(dst, float)
+    rows = []
+    for (x, y), (u, v) in zip(src, dst, strict=True):
+        rows.append([x, y, 1, 0, 0, 0, -u * x, -u * y, -u])
+        rows.append([0, 0, 0, x, y, 1, -v * x, -v * y, -v])
+    _, _, vt = np.linalg.svd(np.array(rows))
+    h = vt[-1].reshape(3, 3)
+    return h / h[2, 2]
+
+
+def patch_grid_centres(corner_centres_px: np.ndarray, grid: tuple[int, int] = (4, 6)) -> np.ndarray:
+    """Centres of all patches from the four corner-patch centres.
+
+    Parameters
+    ----------
+    corner_centres_px : array, shape (4, 2)
+        (x, y) of top-left, top-right, bottom-right, bottom-left patch centres.
+    grid : (rows, cols)
+
+    Returns
+    -------
+    ndarray, shape (rows*cols, 2), row-major chart order.
+    """
+    rows, cols = grid
+    corners = np.asarray(corner_centres_px, float)
+    if corners.shape != (4, 2):
+        raise ValueError(f"need 4 corner points (x, y), got shape {corners.shape}")
+    g = np.array([[0, 0], [cols - 1, 0], [cols - 1, rows - 1], [0, rows - 1]], float)
+    h = homography(g, corners)
+    gy, gx = np.mgrid[0:rows, 0:cols]
+    pts = h @ np.stack([gx.ravel(), gy.ravel(), np.ones(gx.size)])
+    return (pts[:2] / pts[2]).T
+
+
+def measure_patches(rgb: np.ndarray, centres_px: np.ndarray, half_size_px: float) -> PatchMeasurement:
+    """Mean and sd of RGB in a square window around each patch centre.
+
+    NaN samples (masked saturation) flag the patch as saturated and are
+    ignored in the statistics.
+    """
+    h, w, _ = rgb.shape
+    hs = max(1, int(round(half_size_px)))
+    means, sds, ns, sat = [], [], [], []
+    for x, y in np.asarray(centres_px, float):
+        xi, yi = int(round(x)), int(round(y))
+        if xi - hs < 0 or yi - hs < 0 or xi + hs >= w or yi + hs >= h:
+            raise ValueError(f"colour-checker patch at ({x:.1f}, {y:.1f}) px lies outside the image")
+        win = rgb[yi - hs : yi + hs + 1, xi - hs : xi + hs + 1].reshape(-1, 3)
+        sat.append(bool(np.isnan(win).any()))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            means.append(np.nanmean(win, axis=0))
+            sds.append(np.nanstd(win, axis=0))
+        ns.append(int(np.isfinite(win).all(axis=1).sum()))
+    return PatchMeasurement(
+        centres_px=np.asarray(centres_px, float),
+        mean_rgb=np.array(means),
+        sd_rgb=np.array(sds),
+        n_px=np.array(ns),
+        saturated=np.array(sat),
+    )
+
+
+def fit_linearity(measured: np.ndarray, reference: np.ndarray) -> tuple[ChannelLinearity, ...]:
+    """Fit measured = gain * reference + offset per channel (least squares).
+
+    Parameters
+    ----------
+    measured, reference : ndarray, shape (n_patches, 3)
+    """
+    measured, reference = np.asarray(measured, float), np.asarray(reference, float)
+    out = []
+    for c in range(measured.shape[1]):
+        x, y = reference[:, c], measured[:, c]
+        gain, offset = np.polyfit(x, y, 1)
+        resid = y - (gain * x + offset)
+        ss_tot = float(((y - y.mean()) ** 2).sum())
+        r2 = 1.0 - float((resid**2).sum()) / ss_tot if ss_tot > 0 else 0.0
+        worst = float(np.abs(resid).max() / gain) if gain > 0 else float("inf")
+        out.append(ChannelLinearity(float(gain), float(offset), r2, worst))
+    return tuple(out)
+
+
+def check_linearity(
+    fits: Sequence[ChannelLinearity],
+    *,
+    warn_deviation: float = 0.01,
+    max_deviation: float = 0.03,
+    min_r_squared: float = 0.999,
+    source: str = "",
+) -> None:
+    """Raise or warn when the camera response is not linear.
+
+    Raises ``ValueError`` (naming ``source``) when a channel's worst deviation
+    exceeds ``max_deviation``, its R^2 is below ``min_r_squared`` or its gain
+    is not positive (e.g. a gamma-encoded image); warns (``UserWarning``)
+    above ``warn_deviation``.
+    """
+    where = f"{source}: " if source else ""
+    for name, f in zip("RGB", fits, strict=True):
+        if not (f.gain > 0) or f.worst_deviation > max_deviation or f.r_squared < min_r_squared:
+            raise ValueError(
+                f"{where}camera response is not linear in channel {name} "
+                f"(R^2={f.r_squared:.5f}, worst deviation {f.worst_deviation:.4f} of the "
+                f"reflectance scale, gain {f.gain:.4g}); is the image gamma-encoded or clipped?"
+            )
+        if f.worst_deviation > warn_deviation:
+            warnings.warn(
+                f"{where}channel {name} deviates from linear by {f.worst_deviation:.4f}",
+                UserWarning,
+                stacklevel=2,
+            )
+
+
+# --------------------------------------------------------------------------- flat field
+
+
+def centred_box(shape: tuple[int, int], size_px: float, centre_px: tuple[float, float] | None = None) -> Box:
+    """Square box of side ``size_px`` centred on ``centre_px`` (x, y), clipped to the image."""
+    h, w = shape[:2]
+    cx, cy = ((w - 1) / 2, (h - 1) / 2) if centre_px is None else centre_px
+    half = size_px / 2
+    return Box(
+        max(0, int(round(cx - half))),
+        max(0, int(round(cy - half))),
+        min(w, int(round(cx + half)) + 1),
+        min(h, int(round(cy + half)) + 1),
+    )
+
+
+def _nan_gaussian(img: np.ndarray, sigma: float) -> np.ndarray:
+    ok = np.isfinite(img)
+    num = ndimage.gaussian_filter(np.where(ok, img, 0.0), sigma, mode="nearest")
+    den = ndimage.gaussian_filter(ok.astype(float), sigma, mode="nearest")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return num / den
+
+
+def _iso_levels(values: np.ndarray, step: float) -> tuple[float, ...]:
+    lo, hi = float(np.nanmin(values)), float(np.nanmax(values))
+    k0, k1 = int(np.ceil(lo / step - 1e-9)), int(np.floor(hi / step + 1e-9))
+    return tuple(round(k * step, 6) for k in range(k0, k1 + 1))
+
+
+def flat_field_map(rgb: np.ndarray, region: Box, sigma_px: float = 8.0, source: str = "") -> FlatField:
+    """Smoothed relative-intensity map of a flat-field image (paper Fig. 6).
+
+    Parameters
+    ----------
+    rgb : ndarray (H, W, 3)
+        Linear flat-field image.
+    region : Box
+        Measurement region; the map is normalised to mean 1 there.
+    sigma_px : float
+        Gaussian denoising width.
+    """
+    rel = np.empty_like(rgb, dtype=float)
+    for c in range(3):
+        sm = _nan_gaussian(rgb[..., c], sigma_px)
+        rel[..., c] = sm / np.nanmean(sm[region.slices])
+    reg = rel[region.slices]
+    mad = tuple(float(np.nanmean(np.abs(reg[..., c] - 1.0))) for c in range(3))
+    return FlatField(
+        relative=rel,
+        region=region,
+        sigma_px=float(sigma_px),
+        mean_abs_deviation_rgb=mad,  # type: ignore[arg-type]
+        iso_levels_image=_iso_levels(rel, 0.01),
+        iso_levels_region=_iso_levels(reg, 0.001),
+        source=source,
+    )
+
+
+def check_flat_field(ff: FlatField, max_deviation: float = 0.01) -> None:
+    """Raise ``ValueError`` (naming the file) if the region is not uniform enough."""
+    worst = max(ff.mean_abs_deviation_rgb)
+    if not np.isfinite(worst) or worst > max_deviation:
+        raise ValueError(
+            f"{ff.source or 'flat field'}: illumination not uniform in the measurement region "
+            f"{asdict(ff.region)}: mean absolute deviation {worst:.4f} > allowed {max_deviation:.4f}"
+        )
+
+
+def apply_flat_field(rgb: np.ndarray, relative: np.ndarray) -> np.ndarray:
+    """Divide an image by the relative flat-field map (same pixel grid)."""
+    if rgb.shape != relative.shape:
+        raise ValueError(f"image shape {rgb.shape} does not match flat-field shape {relative.shape}")
+    return rgb / relative
+
+
+def to_reflectance(rgb: np.ndarray, gains_rgb: Sequence[float], offsets_rgb: Sequence[float]) -> np.ndarray:
+    """Linear camera RGB -> reflectance factor: (value - offset) / gain per channel."""
+    return (np.asarray(rgb, float) - np.asarray(offsets_rgb, float)) / np.asarray(gains_rgb, float)
+
+
+# --------------------------------------------------------------------------- checkerboard
+
+
+def _luminance(rgb: np.ndarray) -> np.ndarray:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        lum = np.nanmean(rgb, axis=2)
+    return np.where(np.isfinite(lum), lum, np.nanmedian(lum))
+
+
+def _line_positions(profile: np.ndarray) -> np.ndarray:
+    """Sub-pixel positions of the peaks of a 1D |gradient| profile (index units)."""
+    prof = ndimage.gaussian_filter1d(profile, 1.0)
+    peaks, _ = signal.find_peaks(prof, prominence=0.3 * prof.max(), distance=4)
+    out = []
+    for p in peaks:
+        lo, hi = max(0, p - 3), min(prof.size, p + 4)
+        seg = profile[lo:hi] - np.median(profile)
+        seg = np.clip(seg, 0, None)
+        if seg.sum() > 0:
+            out.append(float((np.arange(lo, hi) * seg).sum() / seg.sum()))
+    return np.array(out)
+
+
+def _regular_fit(pos: np.ndarray) -> tuple[float, float]:
+    """Fit pos_k = x0 + k * period; return (period, x0)."""
+    pos = np.sort(pos)
+    p0 = float(np.median(np.diff(pos)))
+    k = np.rint((pos - pos[0]) / p0)
+    period, x0 = np.polyfit(k, pos, 1)
+    return float(period), float(x0)
+
+
+def estimate_pixel_pitch(rgb: np.ndarray, square_mm: float) -> PitchEstimate:
+    """Pixel footprint (um) from a checkerboard image of known square size.
+
+    The checker lines are located as peaks of the mean |d/dx| (and |d/dy|)
+    profile; their spacing is fitted as a regular grid. A small board rotation
+    is measured from the shift of the lines between the top and bottom (left
+    and right) halves and corrected (spacing * cos(angle)).
+    """
+    lum = _luminance(rgb)
+    gx = np.abs(np.diff(lum, axis=1))
+    gy = np.abs(np.diff(lum, axis=0))
+    h, w = lum.shape
+
+    def lines(g: np.ndarray) -> np.ndarray:
+        return _line_positions(g.mean(axis=0))
+
+    px, py = lines(gx), lines(gy.T)
+    if px.size < 2 and py.size < 2:
+        raise ValueError("checkerboard: fewer than two lines found in either direction")
+    angles, periods = [], []
+    for pos, g, extent in ((px, gx, h), (py, gy.T, w)):
+        if pos.size < 2:
+            continue
+        period, _ = _regular_fit(pos)
+        half = g.shape[0] // 2
+        a_pos, b_pos = lines(g[:half]), lines(g[half:])
+        if a_pos.size and b_pos.size:
+            x0a = _regular_fit(a_pos)[1] if a_pos.size > 1 else a_pos[0]
+            x0b = _regular_fit(b_pos)[1] if b_pos.size > 1 else b_pos[0]
+            d = (x0b - x0a + period / 2) % period - period / 2
+            angles.append(np.arctan2(d, half))
+        periods.append(period)
+    # the two directions give opposite signs of the same rotation
+    ang = float(np.mean(np.abs(angles))) if angles else 0.0
+    sign = np.sign(angles[0]) if angles else 1.0
+    corrected = [p * np.cos(ang) for p in periods]
+    pitch_um = square_mm * 1000.0 / float(np.mean(corrected))
+    pxp = corrected[0] if px.size >= 2 else float("nan")
+    pyp = corrected[-1] if py.size >= 2 else float("nan")
+    return PitchEstimate(
+        pixel_pitch_um=float(pitch_um),
+        period_px_x=float(pxp),
+        period_px_y=float(pyp),
+        angle_deg=float(np.rad2deg(ang) * sign),
+        n_lines_x=int(px.size),
+        n_lines_y=int(py.size),
+    )
+
+
+def measure_reflector_albedo(
+    reflectance_rgb: np.ndarray, margin_px: float, trim: float = 0.1, region: Box | None = None
+) -> ReflectorAlbedo:
+    """White/black reflectance factors of a bare checkerboard image.
+
+    Pixels are split at the midpoint of the 5th and 95th luminance
+    percentiles; each class is eroded by ``margin_px`` (away from the blurred
+    square borders) and averaged with a ``trim``-trimmed mean per channel.
+    """
+    img = reflectance_rgb if region is None else reflectance_rgb[region.slices]
+    lum = _luminance(img)
+    thr = 0.5 * (np.percentile(lum, 5) + np.percentile(lum, 95))
+    it = max(1, int(round(margin_px)))
+    border = np.zeros(lum.shape, bool)
+    border[it:-it, it:-it] = True
+    finite = np.isfinite(img).all(axis=2)
+    res = {}
+    for name, mask in (("white", lum > thr), ("black", lum < thr)):
+        m = ndimage.binary_erosion(mask, iterations=it) & border & finite
+        if m.sum() < 10:
+            raise ValueError(f"reflector: too few {name} pixels left after a {it}-px margin")
+        vals = img[m]
+        res[name] = (
+            tuple(float(stats.trim_mean(vals[:, c], trim)) for c in range(3)),
+            tuple(float(vals[:, c].std() / np.sqrt(vals.shape[0])) for c in range(3)),
+            int(m.sum()),
+        )
+    return ReflectorAlbedo(
+        white_rgb=res["white"][0],
+        black_rgb=res["black"][0],
+        white_sd_rgb=res["white"][1],
+        black_sd_rgb=res["black"][1],
+        n_white=res["white"][2],
+        n_black=res["black"][2],
+    )
+
+
+# --------------------------------------------------------------------------- pipeline
+
+
+def calibrate(
+    checker_rgb: np.ndarray,
+    flat_rgb: np.ndarray,
+    reflector_rgb: np.ndarray,
+    corner_centres_px: np.ndarray,
+    square_mm: float,
+    config: CalibrationConfig = CalibrationConfig(),
+    sources: Mapping[str, str] | None = None,
+) -> Calibration:
+    """Run the whole calibration on developed linear images (no I/O).
+
+    Order: pixel pitch (reflector) -> flat field (region = ``flat_region_mm``
+    square) -> neutral-patch linearity on the flat-fielded checker ->
+    reflector albedos on the flat-fielded, reflectance-scaled reflector image.
+
+    Raises
+    ------
+    ValueError
+        Non-uniform flat field, non-linear response, saturated neutral patch,
+        geometry mismatch; messages name the offending file.
+    """
+    sources = dict(sources or {})
+    pitch = estimate_pixel_pitch(reflector_rgb, square_mm)
+    region = centred_box(
+        flat_rgb.shape, config.flat_region_mm * 1000.0 / pitch.pixel_pitch_um, config.flat_region_centre_px
+    )
+    ff = flat_field_map(flat_rgb, region, config.flat_sigma_px, source=sources.get("flat_field", ""))
+    check_flat_field(ff, config.flat_max_deviation)
+
+    src_cc = sources.get("colour_checker", "colour checker")
+    if checker_rgb.shape != flat_rgb.shape:
+        raise ValueError(f"{src_cc}: image shape {checker_rgb.shape} differs from the flat field's")
+    checker = apply_flat_field(checker_rgb, ff.relative)
+    grid = (config.grid_rows, config.grid_cols)
+    centres = patch_grid_centres(corner_centres_px, grid)
+    spacing = float(np.median(np.linalg.norm(np.diff(centres[: config.grid_cols], axis=0), axis=1)))
+    patches = measure_patches(checker, centres, config.patch_window_fraction * spacing / 2)
+    idx = list(NEUTRAL_INDICES)
+    bad = [PATCH_NAMES[i] for i in idx if patches.saturated[i]]
+    if bad:
+        raise ValueError(f"{src_cc}: saturated (or masked) pixels in neutral patches {bad}; reduce exposure")
+    reference = reference_patch_rgb(config.camera_sensitivities, config.illuminant)[idx]
+    measured = patches.mean_rgb[idx]
+    fits = fit_linearity(measured, reference)
+    check_linearity(
+        fits,
+        warn_deviation=config.linearity_warn_deviation,
+        max_deviation=config.linearity_max_deviation,
+        min_r_squared=config.linearity_min_r_squared,
+        source=src_cc,
+    )
+    gains = np.array([f.gain for f in fits])
+    offsets = np.array([f.offset for f in fits])
+
+    src_ref = sources.get("reflector", "reflector")
+    if reflector_rgb.shape != flat_rgb.shape:
+        raise ValueError(f"{src_ref}: image shape {reflector_rgb.shape} differs from the flat field's")
+    refl = to_reflectance(apply_flat_field(reflector_rgb, ff.relative), gains, offsets)
+    square_px = square_mm * 1000.0 / pitch.pixel_pitch_um
+    albedo = measure_reflector_albedo(
+        refl, max(3.0, config.reflector_margin_fraction * square_px), config.reflector_trim
+    )
+    return Calibration(
+        linearity=fits,  # type: ignore[arg-type]
+        neutral_reference_rgb=reference,
+        neutral_measured_rgb=measured,
+        white_point_rgb=tuple(float(v) for v in patches.mean_rgb[NEUTRAL_INDICES[0]]),  # type: ignore[arg-type]
+        flat_field=ff,
+        pitch=pitch,
+        reflector=albedo,
+        square_mm=float(square_mm),
+        config=config,
+        sources=sources,
+    )
+
+
+def calibrate_from_sheet(sheet: Any, config: CalibrationConfig = CalibrationConfig()) -> Calibration:
+    """Load the raw files a :class:`stepedge.samples.CalibrationSheet` names and calibrate.
+
+    Corner points come from the sheet (``checker_corners_px``); automatic
+    chart detection is not implemented.
+    """
+    from stepedge.raw import load_raw
+
+    if sheet.checker_corners_px is None:
+        raise ValueError(f"{sheet.path}: checker_corners_px is required (automatic detection not implemented)")
+    cc = load_raw(sheet.colour_checker)
+    ff = load_raw(sheet.flat_field, saturation="error")
+    rf = load_raw(sheet.reflector, saturation="error")
+    cfg = config
+    if sheet.patch_grid is not None:
+        cfg = CalibrationConfig(**{**asdict(config), "grid_rows": sheet.patch_grid[0], "grid_cols": sheet.patch_grid[1]})
+    return calibrate(
+        cc.rgb,
+        ff.rgb,
+        rf.rgb,
+        np.asarray(sheet.checker_corners_px, float),
+        sheet.square_mm,
+        cfg,
+        sources={
+            "colour_checker": str(sheet.colour_checker),
+            "flat_field": str(sheet.flat_field),
+            "reflector": str(sheet.reflector),
+        },
+    )
+
+
+def _r(v: Any, nd: int = 6) -> Any:
+    arr = np.asarray(v, float)
+    return np.round(arr, nd).tolist() if arr.ndim else round(float(arr), nd)
+
+
+def calibration_to_dict(cal: Calibration) -> dict[str, Any]:
+    """JSON-serialisable layout of a calibration (schema ``stepedge.calibration/1``)."""
+    wp = np.asarray(cal.white_point_rgb)
+    ff = cal.flat_field
+    return {
+        "schema": "stepedge.calibration/1",
+        "channels": ["R", "G", "B"],
+        "sources": dict(cal.sources),
+        "reference": {
+            "checker": CHECKER_NAME,
+            "camera_sensitivities": cal.config.camera_sensitivities,
+            "illuminant": cal.config.illuminant,
+            "neutral_patches": [PATCH_NAMES[i] for i in NEUTRAL_INDICES],
+        },
+        "pixel_pitch_um": _r(cal.pitch.pixel_pitch_um),
+        "pitch": {
+            "square_mm": cal.square_mm,
+            "period_px_x": _r(cal.pitch.period_px_x),
+            "period_px_y": _r(cal.pitch.period_px_y),
+            "angle_deg": _r(cal.pitch.angle_deg),
+            "n_lines_x": cal.pitch.n_lines_x,
+            "n_lines_y": cal.pitch.n_lines_y,
+        },
+        "reflector": {
+            "white_rgb": _r(cal.reflector.white_rgb),
+            "black_rgb": _r(cal.reflector.black_rgb),
+            "white_se_rgb": _r(cal.reflector.white_sd_rgb, 8),
+            "black_se_rgb": _r(cal.reflector.black_sd_rgb, 8),
+            "n_white_px": cal.reflector.n_white,
+            "n_black_px": cal.reflector.n_black,
+        },
+        "linearity": {
+            name: {
+                "gain": _r(f.gain),
+                "offset": _r(f.offset),
+                "r_squared": _r(f.r_squared, 8),
+                "worst_deviation": _r(f.worst_deviation),
+            }
+            for name, f in zip("RGB", cal.linearity, strict=True)
+        },
+        "neutral_patches": {
+            "reference_rgb": _r(cal.neutral_reference_rgb),
+            "measured_rgb": _r(cal.neutral_measured_rgb),
+        },
+        "white_point": {
+            "rgb": _r(wp),
+            "rgb_over_g": _r(wp / wp[1]),
+            "chromaticity_rg": _r(wp[:2] / wp.sum()),
+        },
+        "flat_field": {
+            "source": ff.source,
+            "region_px": [ff.region.x0, ff.region.y0, ff.region.x1, ff.region.y1],
+            "region_mm": cal.config.flat_region_mm,
+            "sigma_px": ff.sigma_px,
+            "mean_abs_deviation_rgb": _r(ff.mean_abs_deviation_rgb, 8),
+            "max_allowed_deviation": cal.config.flat_max_deviation,
+            "relative_min_rgb": _r(np.nanmin(ff.relative, axis=(0, 1))),
+            "relative_max_rgb": _r(np.nanmax(ff.relative, axis=(0, 1))),
+            "iso_levels_image": list(ff.iso_levels_image),
+            "iso_levels_region": list(ff.iso_levels_region),
+        },
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cal.config).items()},
+    }
+
+
+def save_calibration_json(path: str | Path, cal: Calibration) -> Path:
+    """Write :func:`calibration_to_dict` as JSON."""
+    path = Path(path)
+    path.write_text(json.dumps(calibration_to_dict(cal), indent=2))
+    return path
+
+
+def load_calibration_json(path: str | Path) -> dict[str, Any]:
+    """Read a calibration JSON and check the keys the profile stage needs."""
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+    for key in ("pixel_pitch_um", "linearity", "reflector"):
+        if key not in d:
+            raise ValueError(f"{path}: calibration lacks key {key!r}")
+    return d
+
+
+def save_flat_field_npz(path: str | Path, ff: FlatField, step_px: int = 4) -> Path:
+    """Store the (smooth) relative map block-averaged by ``step_px`` (float32)."""
+    path = Path(path)
+    h, w, _ = ff.relative.shape
+    hh, ww = (h // step_px) * step_px, (w // step_px) * step_px
+    small = ff.relative[:hh, :ww].reshape(hh // step_px, step_px, ww // step_px, step_px, 3).mean(axis=(1, 3))
+    np.savez_compressed(
+        path,
+        relative_small=small.astype(np.float32),
+        step_px=step_px,
+        shape=np.array([h, w]),
+        region=np.array([ff.region.x0, ff.region.y0, ff.region.x1, ff.region.y1]),
+    )
+    return path
+
+
+def load_flat_field_npz(path: str | Path) -> np.ndarray:
+    """Full-resolution relative map (H, W, 3) from :func:`save_flat_field_npz`."""
+    with np.load(Path(path)) as z:
+        small, step, (h, w) = z["relative_small"].astype(float), int(z["step_px"]), z["shape"]
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    coords = [(yy - (step - 1) / 2) / step, (xx - (step - 1) / 2) / step]
+    return np.stack(
+        [ndimage.map_coordinates(small[..., c], coords, order=1, mode="nearest") for c in range(3)], axis=-1
+    )

@@ -1,0 +1,358 @@
+"""Sample sheets, calibration sheets and user-given profile files.
+
+Sample sheet (TSV, header required)::
+
+    material    thickness_mm    capture    path
+    vero_white  0.5             1          raw/white_05_a.CR2
+
+``path`` is relative to the sheet's folder or absolute. The same layout with
+``path`` naming profile CSV files (``x_mm`` (or ``position_mm``), ``R``, ``G``,
+``B``) is the alternative input: :func:`load_profile_sheet`.
+
+Calibration sheet (YAML mapping, or TSV with ``key<TAB>value`` lines whose
+values are parsed as YAML)::
+
+    colour_checker: raw/checker.CR2
+    flat_field: raw/paper.CR2
+    reflector: raw/board.CR2
+    square_mm: 20
+    checker_corners_px: [[x, y], [x, y], [x, y], [x, y]]   # optional: centres of
+        # the top-left, top-right, bottom-right, bottom-left patches
+    patch_grid: [4, 6]                                       # optional
+
+Every validation problem raises ``ValueError`` naming the sheet file, the row
+(line number in the file, header = line 1; for YAML the key) and the problem;
+all problems of a sheet are reported together.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+__all__ = [
+    "SampleRow",
+    "SampleSheet",
+    "CalibrationSheet",
+    "UserProfile",
+    "SAMPLE_COLUMNS",
+    "load_sample_sheet",
+    "load_calibration_sheet",
+    "load_user_profile_csv",
+    "load_profile_sheet",
+]
+
+SAMPLE_COLUMNS = ("material", "thickness_mm", "capture", "path")
+
+
+@dataclass(frozen=True)
+class SampleRow:
+    """One capture of one sample; ``line`` is its line number in the sheet."""
+
+    material: str
+    thickness_mm: float
+    capture: str
+    path: Path
+    line: int
+
+
+@dataclass(frozen=True)
+class SampleSheet:
+    """A validated sample sheet."""
+
+    path: Path
+    rows: tuple[SampleRow, ...]
+
+    @property
+    def materials(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(r.material for r in self.rows))
+
+    def captures(self, material: str, thickness_mm: float) -> tuple[SampleRow, ...]:
+        """Rows of one sample (material, thickness)."""
+        return tuple(
+            r for r in self.rows if r.material == material and math.isclose(r.thickness_mm, thickness_mm)
+        )
+
+    def samples(self) -> tuple[tuple[str, float], ...]:
+        """Distinct (material, thickness_mm) pairs in sheet order."""
+        return tuple(dict.fromkeys((r.material, r.thickness_mm) for r in self.rows))
+
+
+@dataclass(frozen=True)
+class CalibrationSheet:
+    """A validated calibration sheet."""
+
+    path: Path
+    colour_checker: Path
+    flat_field: Path
+    reflector: Path
+    square_mm: float
+    checker_corners_px: tuple[tuple[float, float], ...] | None = None
+    patch_grid: tuple[int, int] | None = None
+
+
+@dataclass(frozen=True)
+class UserProfile:
+    """A user-given profile: positions (mm) and RGB values."""
+
+    path: Path
+    x_mm: np.ndarray = field(repr=False)
+    rgb: np.ndarray = field(repr=False)
+
+
+def _resolve(sheet: Path, value: str) -> Path:
+    p = Path(value).expanduser()
+    return p if p.is_absolute() else (sheet.parent / p)
+
+
+def _raise(sheet: Path, problems: list[str]) -> None:
+    if problems:
+        raise ValueError(f"{sheet}: " + ("; ".join(problems) if len(problems) < 2 else "\n  " + "\n  ".join(problems)))
+
+
+def _parse_thickness(text: str) -> float | None:
+    try:
+        t = float(text)
+    except (TypeError, ValueError):
+        return None
+    return t if math.isfinite(t) and t > 0 else None
+
+
+def load_sample_sheet(
+    path: str | Path, materials: Iterable[str] | None = None, *, check_files: bool = True
+) -> SampleSheet:
+    """Read and validate a sample sheet (TSV).
+
+    Parameters
+    ----------
+    path : str or Path
+        The sheet.
+    materials : iterable of str, optional
+        Allowed material names; ``None`` accepts any non-empty name.
+    check_files : bool
+        Require every ``path`` to exist.
+
+    Raises
+    ------
+    FileNotFoundError
+        The sheet itself is missing.
+    ValueError
+        Missing columns, missing file, duplicate (material, thickness,
+        capture), unknown material, thickness not a positive number.
+    """
+    sheet = Path(path)
+    if not sheet.is_file():
+        raise FileNotFoundError(f"{sheet}: sample sheet not found")
+    allowed = None if materials is None else set(materials)
+    problems: list[str] = []
+    rows: list[SampleRow] = []
+    seen: dict[tuple[str, float, str], int] = {}
+    with sheet.open(newline="", encoding="utf-8") as fh:
+        reader = csv.reader((ln for ln in fh), delimiter="\t")
+        header = next(reader, None)
+        if header is None:
+            raise ValueError(f"{sheet}: empty sample sheet")
+        header = [h.strip() for h in header]
+        missing = [c for c in SAMPLE_COLUMNS if c not in header]
+        if missing:
+            raise ValueError(f"{sheet}: row 1 (header): missing columns {missing}; need {list(SAMPLE_COLUMNS)}")
+        idx = {c: header.index(c) for c in SAMPLE_COLUMNS}
+        for rec in reader:
+            line = reader.line_num
+            if not rec or all(not v.strip() for v in rec) or rec[0].lstrip().startswith("#"):
+                continue
+            if len(rec) < len(header):
+                problems.append(f"row {line}: expected {len(header)} tab-separated fields, got {len(rec)}")
+                continue
+            material = rec[idx["material"]].strip()
+            t_text = rec[idx["thickness_mm"]].strip()
+            capture = rec[idx["capture"]].strip()
+            p_text = rec[idx["path"]].strip()
+            bad = False
+            if not material:
+                problems.append(f"row {line}: empty material")
+                bad = True
+            elif allowed is not None and material not in allowed:
+                problems.append(f"row {line}: unknown material {material!r} (known: {sorted(allowed)})")
+                bad = True
+            t = _parse_thickness(t_text)
+            if t is None:
+                problems.append(f"row {line}: thickness_mm {t_text!r} is not a positive number")
+                bad = True
+            if not capture:
+                problems.append(f"row {line}: empty capture")
+                bad = True
+            if not p_text:
+                problems.append(f"row {line}: empty path")
+                bad = True
+                fpath = Path()
+            else:
+                fpath = _resolve(sheet, p_text)
+                if check_files and not fpath.is_file():
+                    problems.append(f"row {line}: file {fpath} does not exist")
+                    bad = True
+            if bad or t is None:
+                continue
+            key = (material, t, capture)
+            if key in seen:
+                problems.append(
+                    f"row {line}: duplicate (material, thickness_mm, capture) = "
+                    f"({material}, {t:g}, {capture}) already on row {seen[key]}"
+                )
+                continue
+            seen[key] = line
+            rows.append(SampleRow(material, t, capture, fpath, line))
+    _raise(sheet, problems)
+    if not rows:
+        raise ValueError(f"{sheet}: no sample rows")
+    return SampleSheet(sheet, tuple(rows))
+
+
+_CAL_KEYS = ("colour_checker", "flat_field", "reflector", "square_mm")
+
+
+def _read_calibration_mapping(sheet: Path) -> tuple[dict[str, Any], dict[str, str]]:
+    """Key -> value, and key -> location text ("row N" or "key 'k'")."""
+    if sheet.suffix.lower() in (".yaml", ".yml"):
+        try:
+            data = yaml.safe_load(sheet.read_text(encoding="utf-8"))
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{sheet}: not valid YAML ({exc})") from exc
+        if not isinstance(data, dict):
+            raise ValueError(f"{sheet}: calibration sheet must be a mapping")
+        return data, {k: f"key {k!r}" for k in data}
+    data: dict[str, Any] = {}
+    where: dict[str, str] = {}
+    for line, text in enumerate(sheet.read_text(encoding="utf-8").splitlines(), start=1):
+        if not text.strip() or text.lstrip().startswith("#"):
+            continue
+        parts = text.split("\t")
+        if len(parts) < 2:
+            raise ValueError(f"{sheet}: row {line}: expected 'key<TAB>value'")
+        key, value = parts[0].strip(), "\t".join(parts[1:]).strip()
+        if key in ("key", "name") and value in ("value",):
+            continue  # optional header
+        if key in data:
+            raise ValueError(f"{sheet}: row {line}: duplicate key {key!r} (first on {where[key]})")
+        try:
+            data[key] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{sheet}: row {line}: cannot parse value of {key!r} ({exc})") from exc
+        where[key] = f"row {line}"
+    return data, where
+
+
+def load_calibration_sheet(path: str | Path, *, check_files: bool = True) -> CalibrationSheet:
+    """Read and validate a calibration sheet (YAML or TSV), see module docstring.
+
+    Raises
+    ------
+    ValueError
+        Missing key or file, square size not positive, malformed corners/grid.
+    """
+    sheet = Path(path)
+    if not sheet.is_file():
+        raise FileNotFoundError(f"{sheet}: calibration sheet not found")
+    data, where = _read_calibration_mapping(sheet)
+    problems: list[str] = []
+    for k in _CAL_KEYS:
+        if k not in data or data[k] in (None, ""):
+            problems.append(f"missing required key {k!r}")
+    unknown = set(data) - set(_CAL_KEYS) - {"checker_corners_px", "patch_grid"}
+    for k in sorted(unknown):
+        problems.append(f"{where[k]}: unknown key {k!r}")
+    files: dict[str, Path] = {}
+    for k in ("colour_checker", "flat_field", "reflector"):
+        if data.get(k):
+            files[k] = _resolve(sheet, str(data[k]))
+            if check_files and not files[k].is_file():
+                problems.append(f"{where[k]}: {k} file {files[k]} does not exist")
+    sq = _parse_thickness(str(data.get("square_mm"))) if "square_mm" in data else None
+    if "square_mm" in data and sq is None:
+        problems.append(f"{where['square_mm']}: square_mm {data['square_mm']!r} is not a positive number")
+    corners = None
+    if data.get("checker_corners_px") is not None:
+        try:
+            arr = np.asarray(data["checker_corners_px"], dtype=float)
+            if arr.shape != (4, 2) or not np.isfinite(arr).all():
+                raise ValueError
+            corners = tuple((float(x), float(y)) for x, y in arr)
+        except (ValueError, TypeError):
+            problems.append(f"{where['checker_corners_px']}: checker_corners_px must be 4 [x, y] pairs")
+    grid = None
+    if data.get("patch_grid") is not None:
+        g = data["patch_grid"]
+        if isinstance(g, (list, tuple)) and len(g) == 2 and all(isinstance(v, int) and v > 0 for v in g):
+            grid = (int(g[0]), int(g[1]))
+        else:
+            problems.append(f"{where['patch_grid']}: patch_grid must be [rows, cols] positive integers")
+    _raise(sheet, problems)
+    return CalibrationSheet(
+        path=sheet,
+        colour_checker=files["colour_checker"],
+        flat_field=files["flat_field"],
+        reflector=files["reflector"],
+        square_mm=float(sq),  # type: ignore[arg-type]
+        checker_corners_px=corners,
+        patch_grid=grid,
+    )
+
+
+def load_user_profile_csv(path: str | Path) -> UserProfile:
+    """Read a user-given profile CSV: ``x_mm`` (or ``position_mm``), ``R``, ``G``, ``B``.
+
+    Positions must be finite and strictly increasing, values finite.
+
+    Raises
+    ------
+    ValueError
+        Naming the file, the row (line) and the problem.
+    """
+    import pandas as pd
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"{p}: profile file does not exist")
+    try:
+        df = pd.read_csv(p)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{p}: not a readable CSV ({exc})") from exc
+    xcol = "x_mm" if "x_mm" in df.columns else ("position_mm" if "position_mm" in df.columns else None)
+    missing = [c for c in ("R", "G", "B") if c not in df.columns]
+    if xcol is None or missing:
+        raise ValueError(f"{p}: row 1 (header): need columns x_mm (or position_mm), R, G, B; missing {missing or ['x_mm']}")
+    if len(df) < 2:
+        raise ValueError(f"{p}: fewer than two profile rows")
+    problems = []
+    num = df[[xcol, "R", "G", "B"]].apply(pd.to_numeric, errors="coerce")
+    bad = ~np.isfinite(num.to_numpy(float)).all(axis=1)
+    for i in np.flatnonzero(bad)[:5]:
+        problems.append(f"row {i + 2}: non-numeric or non-finite value")
+    x = num[xcol].to_numpy(float)
+    if not bad.any():
+        nonincr = np.flatnonzero(np.diff(x) <= 0)
+        for i in nonincr[:5]:
+            problems.append(f"row {i + 3}: {xcol} {x[i + 1]:g} not greater than previous {x[i]:g}")
+    _raise(p, problems)
+    return UserProfile(p, x, num[["R", "G", "B"]].to_numpy(float))
+
+
+def load_profile_sheet(
+    path: str | Path, materials: Iterable[str] | None = None
+) -> tuple[SampleSheet, tuple[UserProfile, ...]]:
+    """Sample sheet whose paths are user-given profile CSVs; validates both."""
+    sheet = load_sample_sheet(path, materials)
+    profiles = []
+    for r in sheet.rows:
+        try:
+            profiles.append(load_user_profile_csv(r.path))
+        except ValueError as exc:
+            raise ValueError(f"{sheet.path}: row {r.line}: {exc}") from exc
+    return sheet, tuple(profiles)

@@ -1,0 +1,94 @@
+"""Stage entry points: bad inputs give a clear error and leave no output behind."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import tiny_data
+from stepedge.config import load_config
+from stepedge.dictionary import DictionaryError, assemble_store, n_shards, open_dictionary, render_shard
+from stepedge.pipeline import atomic_output, fit_global_stage
+
+
+@pytest.fixture(scope="module")
+def tiny_store(tmp_path_factory):
+    base = tmp_path_factory.mktemp("store")
+    data = tiny_data()
+    cfg = load_config(data)
+    paths = []
+    for i in range(n_shards(cfg)):
+        p = base / f"shard-{i:05d}.npz"
+        render_shard(cfg, i, p)
+        paths.append(p)
+    store = base / "dictionary.zarr"
+    assemble_store(cfg, paths, store)
+    return data, store
+
+
+def _profile_csv(path: Path, store: Path, scale: float = 1.0, thicknesses=None, nan=False) -> Path:
+    d = open_dictionary(store)
+    rows = []
+    for it, t in enumerate(d.t_mm if thicknesses is None else thicknesses):
+        rec = d.records[min(it, d.t_mm.size - 1), 0, 1, 1] * scale  # (channel, pixel)
+        for i, x in enumerate(d.x_mm):
+            rows.append({"thickness_mm": t, "x_mm": x, "R": rec[0, i], "G": rec[1, i], "B": rec[2, i]})
+    frame = pd.DataFrame(rows)
+    if nan:
+        frame.loc[3, "G"] = np.nan
+    frame.to_csv(path, index=False, float_format="%.9g")
+    return path
+
+
+def _run(data, store, csv, out: Path):
+    fit_global_stage(data, store, None, ["Sample"], [csv], out / "measurement.json", out / "fig8.png")
+
+
+def test_fit_global_on_a_record_finds_it(tiny_store, tmp_path):
+    data, store = tiny_store
+    data = copy.deepcopy(data)
+    data["fit"] = {"gamma": {"mode": "fixed", "value": 1.0}, "g": {"mode": "free"}}
+    _run(data, store, _profile_csv(tmp_path / "p.csv", store), tmp_path)
+    from stepedge.export import read_results_json
+
+    res = read_results_json(tmp_path / "measurement.json")
+    assert {(f.mu_per_mm, f.alpha) for f in res.free} == {(8.0, 0.95)}
+    assert (tmp_path / "fig8.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("problem, match", [
+    ("nan", "NaN"),
+    ("thickness", "0.7"),
+    ("digest", "another setup"),
+])
+def test_bad_fit_inputs_fail_clearly_and_write_nothing(tiny_store, tmp_path, problem, match):
+    data, store = tiny_store
+    data = copy.deepcopy(data)
+    kwargs = {}
+    if problem == "nan":
+        kwargs["nan"] = True
+    if problem == "thickness":
+        kwargs["thicknesses"] = [0.5, 0.7]
+    if problem == "digest":
+        data["setup"]["gel"] = {"ior": 1.40}  # the dictionary was rendered for gel IOR 1.33
+    csv = _profile_csv(tmp_path / "p.csv", store, **kwargs)
+    out = tmp_path / "out"
+    with pytest.raises((ValueError, DictionaryError), match=match):
+        _run(data, store, csv, out)
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_atomic_output_leaves_nothing_on_failure(tmp_path):
+    target = tmp_path / "result.json"
+    with pytest.raises(RuntimeError):
+        with atomic_output(target) as tmp:
+            tmp.write_text("partial")
+            raise RuntimeError("interrupted")
+    assert list(tmp_path.iterdir()) == []
+    with atomic_output(target) as tmp:
+        tmp.write_text("done")
+    assert target.read_text() == "done" and list(tmp_path.iterdir()) == [target]

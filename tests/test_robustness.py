@@ -1,0 +1,162 @@
+"""The setup sensitivity study (stepedge.robustness, paper Sect. 6.1, Fig. 11)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import tiny_data
+from stepedge import robustness as R
+from stepedge.config import load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tiny(**section):
+    cfg = load_config(tiny_data(max_depth=128))
+    sec = {"t_mm": [0.2, 0.5], "mu_per_mm": [3.0, 10.0], "alpha": [0.7, 0.98], "paths_per_set": 1024,
+           "passes": 2, "volpath_spp": 4, **section}
+    return cfg, R.RobustnessSettings.from_mapping(sec, cfg.render)
+
+
+def test_settings_defaults_presets_and_errors():
+    cfg = load_config(tiny_data())
+    demo = R.RobustnessSettings.from_mapping(None, cfg.render)
+    assert demo.t_mm == (0.1, 0.2, 0.5, 1.0) and demo.g == 0.4 and demo.perturbed == R.PARAMETERS
+    assert demo.deltas == R.DEFAULT_DELTAS and demo.seed == cfg.render.seed
+    assert demo.n_records == 4 * 5 * 5
+    paper = R.RobustnessSettings.from_mapping({"size": "paper"}, cfg.render)
+    assert paper.n_records == 2000  # x 15 profiles = 30k, like the paper
+    assert np.all(np.diff(paper.alpha) > 0) and paper.alpha[-1] == pytest.approx(0.9995)
+    assert R.RobustnessSettings.from_mapping({"deltas": {"gel_ior": 0.05}}, cfg.render).deltas["gel_thickness"] == 0.01
+    for bad in ({"bogus": 1}, {"size": "huge"}, {"deltas": {"nope": 1}}, {"perturbed": ["gel"]},
+                {"paths_per_set": 1000, "passes": 3}, {"target": {"mode": "both"}}, {"alpha": [0.9, 0.5]}):
+        with pytest.raises(ValueError, match="robustness"):
+            R.RobustnessSettings.from_mapping(bad, cfg.render)
+
+
+def test_schema_snippet_matches_the_code_defaults():
+    snippet = yaml.safe_load((ROOT / "docs" / "robustness-schema.yaml").read_text())["robustness"]
+    props = snippet["properties"]
+    assert set(props) == set(R.DEFAULTS)
+    for key, value in R.DEFAULTS.items():
+        if isinstance(value, dict):
+            assert {k: v["default"] for k, v in props[key]["properties"].items()} == value
+        else:
+            assert props[key]["default"] == value, key
+
+
+def test_sides_are_clamped_to_the_physical_bounds():
+    cfg = load_config(tiny_data())
+    s = cfg.setup  # roughnesses 0: the - side is clamped away
+    plus, minus = R.plan_sides(s, "sample_roughness", 0.02, 0.5)
+    assert plus.delta == 0.02 and minus.delta == 0.0
+    plus, minus = R.plan_sides(s, "reflector_white", 0.05, 0.5)  # white 0.985: only 0.015 of room
+    assert plus.delta == pytest.approx(1.0 - max(s.reflector.white_rgb)) and minus.delta == -0.05
+    plus, minus = R.plan_sides(s, "sample_thickness", 0.2, 0.1)
+    assert plus.delta == 0.2 and minus.value > 0
+    assert R.perturb(s, "gel_ior", 0.02).gel.ior == pytest.approx(s.gel.ior + 0.02)
+    assert R.perturb(s, "reflector_black", 0.01).reflector.black_rgb == pytest.approx(
+        tuple(v + 0.01 for v in s.reflector.black_rgb))
+
+
+@pytest.mark.parametrize("parameter", ["gel_ior", "reflector_white", "sample_thickness"])
+def test_zero_perturbation_gives_exactly_zero_distance(parameter):
+    from stepedge.fit import profile_distance
+
+    cfg, st = _tiny()
+    eng = R._Engine(cfg.render, st)
+    base, _ = R.render_profiles(cfg.setup, cfg.render, st, 0.5, 3.0, engine=eng)
+    zero, _ = R.render_profiles(cfg.setup, cfg.render, st, 0.5, 3.0, parameter, 0.0)  # fresh scene, same seed
+    np.testing.assert_array_equal(zero, base)
+    dx = cfg.setup.record.pixel_mm
+    assert np.all(profile_distance(zero, base, dx, 20.0) == 0.0)
+
+
+def test_reflector_albedo_perturbations_move_the_right_side():
+    cfg, st = _tiny()
+    eng = R._Engine(cfg.render, st)
+    base, _ = R.render_profiles(cfg.setup, cfg.render, st, 0.2, 3.0, engine=eng)
+    x = np.asarray(cfg.setup.record.x_mm())
+    for parameter, bright in (("reflector_white", True), ("reflector_black", False)):
+        up, _ = R.render_profiles(cfg.setup, cfg.render, st, 0.2, 3.0, parameter, 0.02, engine=eng)
+        down, _ = R.render_profiles(cfg.setup, cfg.render, st, 0.2, 3.0, parameter, -0.02, engine=eng)
+        moved, other = (x > 0.5, x < -0.5) if bright else (x < -0.5, x > 0.5)
+        rise = (up - base)[..., moved]
+        assert np.all(rise >= 0) and rise.mean() > 1e-3  # the same paths: exactly monotone in the albedo
+        assert np.all((down - base)[..., moved] <= 0)
+        assert (up - base)[..., moved].mean() > 3 * abs((up - base)[..., other].mean())
+
+
+def test_end_to_end_on_a_tiny_grid(tmp_path):
+    cfg, st = _tiny()
+    recs = []
+    for t in st.t_mm:
+        rec = R.render_thickness(cfg.setup, cfg.render, st, t, progress=False)
+        R.save_records(rec, tmp_path / f"t{t:g}.npz")
+        recs.append(R.load_records(tmp_path / f"t{t:g}.npz"))
+    rec = recs[0]
+    n_p, n_mu, n_a = len(R.PARAMETERS), len(st.mu_per_mm), len(st.alpha)
+    assert rec.profiles.shape == (n_p, 2, n_mu, n_a, 3, cfg.setup.record.pixels)
+    assert rec.methods[R.PARAMETERS.index("reflector_roughness")] == "volpath"
+    assert set(rec.methods) - {"volpath"} == {"fast"}
+    # the roughness sides at 0 are clamped away and are their base
+    i = R.PARAMETERS.index("sample_roughness")
+    assert rec.deltas[i, 1] == 0 and np.array_equal(rec.profiles[i, 1], rec.row_base[i])
+    # rows on the fast renderer share the study's base (up to the float32 of the file)
+    np.testing.assert_array_equal(rec.row_base[0], rec.base)
+    raw, floor, corr = R.record_distances_corrected(rec, 20.0)
+    np.testing.assert_allclose(raw, R.record_distances(rec, 20.0), rtol=1e-9, atol=1e-12)
+    assert np.all(corr <= raw + 1e-12) and np.all(floor >= 0)
+    assert np.all(raw[i, 1] == 0) and np.all(floor[i, 1] == 0)
+    dists, frame, ranking, adv = R.analyse(recs, st, cfg.raw["fit"])
+    assert len(frame) == len(recs) * n_p * 2 * n_mu * n_a
+    for scope, block in ranking.groupby("scope", sort=False):
+        med = block["median_normalised"].to_numpy()
+        assert np.all(np.diff(med) <= 0), scope  # sorted, largest effect first
+        assert list(block["rank"]) == list(range(1, n_p + 1))
+    assert list(ranking["scope"].unique()) == ["0.2", "0.5", "all"]
+    md = R.ranking_markdown(ranking)
+    assert "## all thicknesses" in md and "gel IOR" in md
+    json.dumps(adv)
+    assert set(adv["parameters"]) == set(R.PARAMETERS) and len(adv["most_important_at_deltas"]) >= 1
+    for v in adv["parameters"].values():
+        assert v["required_accuracy_worst"] <= v["required_accuracy_median"]
+    assert "How accurately" in R.advice_markdown(adv)
+    fixed = dataclasses.replace(st, target_mode="fixed", target_distance=0.1)
+    t_maps = R.target_maps(recs, fixed, 20.0)
+    adv2 = R.advice(recs, dists, fixed, t_maps)
+    q = "reflector_white"
+    s_all = np.concatenate([R.sensitivity_maps(r, d)[R.PARAMETERS.index(q)].ravel() for r, d in zip(recs, dists)])
+    assert adv2["parameters"][q]["required_accuracy_worst"] == pytest.approx(0.1 / np.nanmax(s_all))
+    from stepedge.plots import save_figure
+
+    save_figure(R.figure_robustness(recs, dists), tmp_path / "fig11.png")
+    assert (tmp_path / "fig11.png").stat().st_size > 10_000
+
+
+def test_stages_write_every_output(tmp_path):
+    data = tiny_data(max_depth=128)
+    data["robustness"] = {"t_mm": [0.5], "mu_per_mm": [4.0], "alpha": [0.9], "paths_per_set": 512, "passes": 2,
+                          "volpath_spp": 4, "perturbed": ["reflector_white", "sample_thickness"]}
+    npz = tmp_path / "records" / "t0.5mm.npz"
+    R.robustness_render_stage(data, None, "0.5", npz)
+    with pytest.raises(ValueError, match="robustness.t_mm"):
+        R.robustness_render_stage(data, None, "0.3", tmp_path / "x.npz")
+    outs = [tmp_path / n for n in ("d.csv", "f.png", "r.csv", "r.md", "a.md", "a.json")]
+    R.robustness_analyse_stage(data, None, [npz], *outs)
+    assert all(p.is_file() for p in outs)
+    assert json.loads(outs[5].read_text())["parameters"].keys() == {"reflector_white", "sample_thickness"}
+
+
+def test_runtime_estimate_grows_with_thickness_and_paths():
+    cfg = load_config(tiny_data())
+    st = R.RobustnessSettings.from_mapping(None, cfg.render)
+    paper = R.RobustnessSettings.from_mapping({"size": "paper"}, cfg.render)
+    assert 5 <= R.estimated_runtime_min(cfg.setup, cfg.render, st, 0.1) <= \
+        R.estimated_runtime_min(cfg.setup, cfg.render, st, 1.0) < R.estimated_runtime_min(cfg.setup, cfg.render, paper, 1.0)

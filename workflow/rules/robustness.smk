@@ -1,0 +1,98 @@
+# Setup sensitivity study (paper Sect. 6.1, Fig. 11): a second dictionary at g = 0.4 over a dense
+# (mu, alpha) grid shown over (mu_a, mu_s), per thickness with +/- differential profiles along seven
+# setup parameters, then Eq. 2 distances, the ranking and the calibration advice.
+from stepedge.robustness import estimated_runtime_min, settings_from_config
+
+ROBUSTNESS = settings_from_config(PLAN.config)
+
+
+rule robustness_render:
+    input:
+        calibration=PLAN.dictionary_calibration,
+    output:
+        records="results/robustness/records/t{thickness}mm.npz",
+    log:
+        "results/logs/robustness_render/t{thickness}mm.log",
+    wildcard_constraints:
+        thickness=r"[0-9.]+",
+    conda:
+        "../../envs/stepedge.yaml"
+    threads: PLAN.render_threads
+    resources:
+        mem_mb=PLAN.render_mem_mb,
+        runtime=lambda wildcards: estimated_runtime_min(
+            PLAN.config.setup,
+            PLAN.config.render,
+            ROBUSTNESS,
+            float(wildcards.thickness),
+        ),
+    params:
+        config=PLAN.params("setup", "grid", "render", "fit", "robustness"),
+        version=code_version(
+            "config",
+            "setup",
+            "scene",
+            "render",
+            "fastpath",
+            "fit",
+            "robustness",
+            "pipeline",
+            "plots",
+        ),
+    script:
+        "../../scripts/robustness_render.py"
+
+
+rule robustness_analyse:
+    input:
+        calibration=PLAN.dictionary_calibration,
+        records=expand(
+            "results/robustness/records/t{thickness}mm.npz",
+            thickness=[f"{t:g}" for t in ROBUSTNESS.t_mm],
+        ),
+    output:
+        distances="results/robustness/distances.csv",
+        figure=report(
+            "results/robustness/fig11_robustness.png",
+            caption="../report/robustness_fig11.rst",
+            category="Robustness",
+        ),
+        ranking_csv=report(
+            "results/robustness/ranking.csv",
+            caption="../report/robustness_ranking.rst",
+            category="Robustness",
+        ),
+        ranking_md=report(
+            "results/robustness/ranking.md",
+            caption="../report/robustness_ranking.rst",
+            category="Robustness",
+        ),
+        advice_md=report(
+            "results/robustness/advice.md",
+            caption="../report/robustness_advice.rst",
+            category="Robustness",
+        ),
+        advice_json="results/robustness/advice.json",
+    log:
+        "results/logs/robustness_analyse.log",
+    conda:
+        "../../envs/stepedge.yaml"
+    threads: 1
+    resources:
+        mem_mb=4000,
+        runtime=20,
+    params:
+        config=PLAN.params("setup", "grid", "render", "fit", "robustness"),
+        version=code_version(
+            "config",
+            "setup",
+            "scene",
+            "render",
+            "fastpath",
+            "fit",
+            "robustness",
+            "pipeline",
+            "plots",
+        ),
+    script:
+        "../../scripts/robustness_analyse.py"
