@@ -15,7 +15,7 @@ TINY: dict[str, Any] = {
     "calibration_sheet": None,
     "grid": {"mu_per_mm": [2.0, 8.0], "alpha": [0.5, 0.95], "g": [0.4], "t_mm": [0.5, 1.0]},
     "render": {"spp": 32, "spp_per_pass": 16, "max_depth": 64, "shard_size": 3, "seed": 7},
-    "setup": {"record": {"pixels": 20}},
+    "setup": {"record": {"pixels": 20}, "reflector": {"albedo_source": "config"}},
 }
 
 

@@ -80,7 +80,8 @@ def test_bad_config_stops_before_any_job(tmp_path, patch, key):
 def test_tiny_run_end_to_end_and_rerun_renders_only_missing(tmp_path):
     work = _copy_workflow(tmp_path)
     (work / "tiny.yaml").write_text(yaml.safe_dump(tiny_data()))
-    res = _snakemake(work, "--cores", "2", "--configfile", "tiny.yaml")
+    targets = ("results/dictionary/dictionary.zarr", "results/dictionary/fig7_dictionary.png")
+    res = _snakemake(work, *targets, "--cores", "2", "--configfile", "tiny.yaml")
     assert res.returncode == 0, res.stdout + res.stderr
     store = work / "results" / "dictionary" / "dictionary.zarr"
     assert (store / "zarr.json").is_file()
@@ -90,9 +91,9 @@ def test_tiny_run_end_to_end_and_rerun_renders_only_missing(tmp_path):
     # assembles an identical store
     (work / "results" / "dictionary" / "shards" / "shard-00001.npz").unlink()
     shutil.rmtree(store)
-    plan = _snakemake(work, "-n", "--configfile", "tiny.yaml", "--quiet", "rules")
+    plan = _snakemake(work, *targets, "-n", "--configfile", "tiny.yaml", "--quiet", "rules")
     assert any(line.split()[:2] == ["render_shard", "1"] for line in plan.stdout.splitlines()), plan.stdout
-    res = _snakemake(work, "--cores", "2", "--configfile", "tiny.yaml")
+    res = _snakemake(work, *targets, "--cores", "2", "--configfile", "tiny.yaml")
     assert res.returncode == 0, res.stdout + res.stderr
     after = {p: p.read_bytes() for p in sorted(store.rglob("*")) if p.is_file()}
     assert before == after

@@ -114,6 +114,13 @@ def _robust_line(y: np.ndarray, x: np.ndarray, w: np.ndarray, n_iter: int = 4) -
     return float(a), float(b), keep
 
 
+#: A row counts as bare reflector when its contrast across the edge is at least this fraction of the
+#: image's highest row contrast.
+BARE_CONTRAST_FRACTION = 0.9
+#: Fewest bare-reflector rows needed to measure the edge on them alone.
+BARE_ROWS_MIN = 12
+
+
 def locate_edge(
     rgb: np.ndarray,
     *,
@@ -166,6 +173,11 @@ def locate_edge(
         lo, hi = hi, lo
     row_contrast = (hi - lo) / (np.abs(hi) + np.abs(lo) + 1e-15)
     contrast = float(np.nanpercentile(row_contrast, 90))
+    # Rows of bare reflector beside the sample show the sharpest, most contrasted edge; the sample
+    # blurs it asymmetrically (more light crosses from the white side), which would bias the edge's
+    # centroid. Where at least BARE_ROWS_MIN such rows exist, the edge is measured on them alone.
+    bare = row_contrast >= BARE_CONTRAST_FRACTION * np.nanmax(row_contrast)
+    rows_allowed = bare if bare.sum() >= BARE_ROWS_MIN else np.ones(h, bool)
     snr = abs(prof[kmax]) / noise
     if snr < min_snr or contrast < min_contrast:
         raise ValueError(
@@ -181,7 +193,7 @@ def locate_edge(
     wr = np.max(sub, axis=1).clip(min=0)
     rows = np.arange(h, dtype=float)
     y0 = (h - 1) / 2
-    ok = wr > 0.25 * np.median(wr[wr > 0]) if (wr > 0).any() else wr > 0
+    ok = (wr > 0.25 * np.median(wr[wr > 0]) if (wr > 0).any() else wr > 0) & rows_allowed
     if ok.sum() < 3:
         raise ValueError(f"{where}no step edge found (too few rows with an edge)")
     a, b, _ = _robust_line(rows[ok] - y0, xr[ok], wr[ok] ** 2)
@@ -203,7 +215,7 @@ def locate_edge(
         vals = np.take_along_axis(gc, colsc, axis=1).clip(min=0)
         s = vals.sum(axis=1)
         cen = (vals * colsc).sum(axis=1) / np.where(s > 0, s, 1)
-        use = valid_row & (s > 0.1 * np.median(s[valid_row]))
+        use = valid_row & (s > 0.1 * np.median(s[valid_row])) & rows_allowed
         if use.sum() < 3:
             raise ValueError(f"{where}no step edge found (too few rows with an edge)")
         a, b, keep = _robust_line(rows[use] - y0, cen[use], s[use] ** 2)

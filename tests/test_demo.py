@@ -1,0 +1,194 @@
+"""The embedded demo end to end: raw captures -> calibration -> profiles -> fit, against known truth.
+
+The demo captures were made from the virtual setup at the paper's Table 1 (resources/demo/), so the
+pipeline's profiles must agree with the records they were made from within the camera's noise, and
+its Table 1 must agree with the paper's.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
+TABLE1 = REPO.parent / "shared" / "reference" / "table1-vero.csv"
+K_SIGMA = 4.0
+#: Within this distance of the edge the camera's defocus (0.8 photosites) and the rectifying
+#: resampling redistribute light between neighbouring pixels; there the test compares the integral.
+EDGE_ZONE_MM = 0.5
+
+
+def calibration_sigma(cal: dict, cam: dict, spacing_px: float, level: np.ndarray, channel: int) -> np.ndarray:
+    """Standard error of a reflectance factor from the calibration's neutral-patch fit (gain, offset):
+    each patch mean carries the camera's Poisson noise averaged over its window (the calibration's
+    patch_window_fraction of the patch spacing, squared), and the weighted linear fit propagates it to
+    (measured - offset) / gain."""
+    ref = np.asarray(cal["neutral_patches"]["reference_rgb"], float)[:, channel]
+    meas = np.asarray(cal["neutral_patches"]["measured_rgb"], float)[:, channel]
+    n_px = (cal["config"]["patch_window_fraction"] * spacing_px) ** 2
+    photosites = (1.0, 2.0, 1.0)[channel]
+    electrons_per_unit = (cam["white_level"] - cam["black_level"]) * cam["electrons_per_dn"] * photosites
+    sigma = np.sqrt(np.maximum(meas, 1e-6) / electrons_per_unit / n_px)
+    x = np.column_stack([ref, np.ones_like(ref)])
+    cov = np.linalg.inv(x.T @ (x / sigma[:, None] ** 2))  # [[var_gain, cov], [cov, var_offset]]
+    gain = cal["linearity"]["RGB"[channel]]["gain"]
+    var = cov[1, 1] + level**2 * cov[0, 0] + 2 * level * cov[0, 1]
+    return np.sqrt(np.maximum(var, 0.0)) / gain
+
+
+def flat_field_relative_sigma(demo: Path, cal: dict) -> np.ndarray:
+    """Relative noise, per channel, of the smoothed flat-field map that every profile is divided by:
+    the white paper's Poisson noise per developed pixel (one R or B photosite, two G photosites of the
+    2 x 2 Bayer quad) averaged by the map's Gaussian smoothing (effective 4 pi sigma^2 pixels)."""
+    cam = json.loads((demo / "truth_parameters.json").read_text())["camera"]
+    paper_reflectance = 0.85  # flat_field_scene of scripts/make_demo_data.py
+    electrons = (paper_reflectance * cam["exposure_dn"] * np.array(cam["channel_gain_rgb"])
+                 * cam["electrons_per_dn"] * np.array([1.0, 2.0, 1.0]))
+    sigma_px = cal["flat_field"]["sigma_px"]
+    return 1.0 / np.sqrt(electrons) / np.sqrt(4 * np.pi * sigma_px**2)
+
+
+#: Bound on the largest |z| of a profile's ~150 residuals: their noise is estimated from a 21-pixel
+#: pool (t distribution with ~20 degrees of freedom, whose 1e-5 two-sided quantile is about 6), for a
+#: family-wise false alarm of about 5 % over 30 profiles.
+MAX_Z_RESID = 6.0
+#: Pixels at each end of a profile left out of the comparison (resampled from the crop's border).
+CROP_BORDER_PX = 3
+#: The extraction places the edge within this many pixels (its round-trip tests: <= 0.03 px); near
+#: the edge the comparison allows that much lateral offset of the step.
+EDGE_POSITION_TOL_PX = 0.1
+
+
+def _pooled(sd: np.ndarray, width: int = 21) -> np.ndarray:
+    """Per-pixel between-capture sd pooled over a running window (two captures give one degree of
+    freedom per pixel; the pool gives ~width)."""
+    kernel = np.ones(width) / width
+    return np.sqrt(np.convolve(sd**2, kernel, mode="same") / np.convolve(np.ones_like(sd), kernel, mode="same"))
+
+
+def profile_agreement(results: Path, demo: Path) -> dict[tuple[str, float, str], dict[str, float]]:
+    """Compare each extracted profile with the record it was made from, in units of the camera noise.
+
+    The noise has four parts: the captures' own (their between-capture spread) and the records'
+    Monte Carlo noise that the camera's defocus smooths away, both independent per pixel, and the
+    calibration's neutral-patch fit and the flat field, common to all pixels of a profile. Away from the edge: ``z_common``, the mean difference over the calibration and capture
+    noise; ``mean_z2_resid`` and ``max_z_resid``, the pixel-to-pixel residual (after a common gain and
+    offset) over the capture noise. Near the edge: ``z_edge``, the integral of the difference over
+    its noise plus the step times EDGE_POSITION_TOL_PX (the camera's defocus and the resampling move
+    light between neighbouring pixels but keep the integral)."""
+    import yaml
+
+    cal = json.loads((results / "calibration" / "calibration.json").read_text())
+    cam = json.loads((demo / "truth_parameters.json").read_text())["camera"]
+    sheet = yaml.safe_load((demo.parent.parent / "config" / "calibration.yaml").read_text())
+    corners = np.asarray(sheet["checker_corners_px"], float)
+    spacing_px = (corners[1, 0] - corners[0, 0]) / (cal["config"]["grid_cols"] - 1)
+    ff_rel = flat_field_relative_sigma(demo, cal)
+    truth = pd.read_csv(demo / "truth_profiles.csv")
+    out = {}
+    for material, part in truth.groupby("material"):
+        prof = pd.read_csv(results / "materials" / material / "profiles.csv")
+        for t, tp in part.groupby("thickness_mm"):
+            pp = prof[np.isclose(prof["thickness_mm"], t)].sort_values("x_mm")
+            tp = tp.sort_values("x_mm")
+            x = pp["x_mm"].to_numpy()
+            assert np.allclose(x, tp["x_mm"].to_numpy(), atol=1e-6)
+            # the outermost pixels are resampled from the crop's own border: left out
+            inner = np.abs(x) < np.abs(x).max() - CROP_BORDER_PX * (x[1] - x[0])
+            far, edge = (np.abs(x) > EDGE_ZONE_MM) & inner, np.abs(x) <= EDGE_ZONE_MM
+            for c, ch in enumerate("RGB"):
+                a, b = pp[ch].to_numpy(), tp[ch].to_numpy()
+                d = a - b
+                capture = _pooled(pp[f"{ch}_sd"].to_numpy()) / np.sqrt(2)  # mean of two captures
+                # the records carry Monte Carlo noise from pixel to pixel, which the camera's defocus
+                # partly smooths away: count the records' pixel-scale roughness as noise too
+                rough = b - np.convolve(np.pad(b, 1, mode="edge"), np.ones(3) / 3, mode="valid")
+                capture = np.sqrt(capture**2 + _pooled(rough) ** 2)
+                common = np.sqrt(calibration_sigma(cal, cam, spacing_px, b, c) ** 2 + (ff_rel[c] * b) ** 2)
+                n_far = int(far.sum())
+                z_common = abs(d[far].mean()) / np.sqrt(common[far].mean() ** 2 + (capture[far] ** 2).mean() / n_far)
+                design = np.column_stack([b[far], np.ones(n_far)])
+                resid = d[far] - design @ np.linalg.lstsq(design, d[far], rcond=None)[0]
+                z_resid = resid / capture[far]
+                step = abs(b[x > EDGE_ZONE_MM][:10].mean() - b[x < -EDGE_ZONE_MM][-10:].mean())
+                sig_edge = np.sqrt((capture[edge] ** 2).sum() + common[edge].sum() ** 2)
+                z_edge = abs(d[edge].sum()) / (K_SIGMA * sig_edge + step * EDGE_POSITION_TOL_PX) * K_SIGMA
+                out[(material, float(t), ch)] = {"z_common": float(z_common), "mean_z2_resid": float((z_resid**2).mean()),
+                                                 "max_z_resid": float(np.abs(z_resid).max()), "z_edge": float(z_edge)}
+    return out
+
+
+def _grid_steps(values: list[float], a: float, b: float) -> int:
+    return abs(int(np.argmin(np.abs(np.array(values) - a))) - int(np.argmin(np.abs(np.array(values) - b))))
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    work = tmp_path_factory.mktemp("demo")
+    for item in ("Snakefile", "workflow", "scripts", "config", "profiles", "envs", "resources"):
+        src = REPO / item
+        (shutil.copytree(src, work / item) if src.is_dir() else shutil.copy2(src, work / item))
+    link = work / "workflow" / "schemas" / "config.schema.yaml"
+    link.unlink(missing_ok=True)
+    shutil.copy2(REPO / "src" / "stepedge" / "config.schema.yaml", link)
+    res = subprocess.run([SNAKEMAKE, "--cores", "2", "results/table1.csv"], cwd=work, capture_output=True,
+                         text=True, timeout=1800)
+    assert res.returncode == 0, res.stdout[-5000:] + res.stderr[-5000:]
+    return work
+
+
+@pytest.mark.slow
+def test_profiles_agree_with_the_records_they_were_made_from(demo_run):
+    stats = profile_agreement(demo_run / "results", demo_run / "resources" / "demo")
+    assert len(stats) == 5 * 2 * 3
+    for key, s in stats.items():
+        assert s["z_common"] < K_SIGMA, (key, s)
+        assert s["mean_z2_resid"] < 2.0, (key, s)  # chi-square / 158 dof: 1 +- 0.11
+        assert s["max_z_resid"] < MAX_Z_RESID, (key, s)
+        assert s["z_edge"] < K_SIGMA, (key, s)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not TABLE1.exists(), reason="shared/reference/table1-vero.csv not beside the checkout")
+def test_table1_matches_the_paper(demo_run):
+    import yaml
+
+    grid = yaml.safe_load((demo_run / "config" / "config.yaml").read_text())["grid"]
+    ours = {(r["material"], r["channel"]): r for r in csv.DictReader(open(demo_run / "results" / "table1.csv"))}
+    with open(TABLE1) as fh:
+        paper = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    assert len(paper) == 15
+    for r in paper:
+        o = ours[(r["material"], r["channel"])]
+        ok = (_grid_steps(grid["mu_per_mm"], float(o["mu_per_mm"]), float(r["mu_per_mm"])) <= 1
+              and _grid_steps(grid["alpha"], float(o["alpha"]), float(r["alpha"])) <= 1)
+        assert float(o["g"]) == pytest.approx(float(r["g"])), (r, o)
+        if r["flagged"] == "false":
+            assert ok, (r, o)  # within one grid step
+            assert o["flagged"] == "False", (r, o)  # and not flagged: no false alarm
+        else:
+            # a channel the paper could not discriminate is flagged, or else recovered within one step
+            assert o["flagged"] == "True" or ok, (r, o)
+
+
+@pytest.mark.slow
+def test_rerunning_one_material_reextracts_only_it(demo_run):
+    capture = demo_run / "resources" / "demo" / "captures" / "PureWhite_t0.5mm_1.dng"
+    capture.touch()
+    res = subprocess.run([SNAKEMAKE, "-n", "--quiet", "rules", "results/materials/PureWhite/profiles.csv",
+                          "results/materials/Cyan/profiles.csv"], cwd=demo_run, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    counts = {line.split()[0]: int(line.split()[1]) for line in res.stdout.splitlines()
+              if len(line.split()) == 2 and line.split()[1].isdigit()}
+    assert counts.get("extract_profiles") == 1, res.stdout
+    assert set(counts) <= {"extract_profiles", "total"}, res.stdout
