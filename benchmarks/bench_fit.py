@@ -55,11 +55,11 @@ def naive_objectives(prepared, measurements, gamma, lambda_):
     for m in measurements:
         t_idx = validate_measurement(prepared, m)
         scaled = gamma * np.asarray(m.profiles, dtype=np.float64)
-        grad = wavelet_gradient_magnitude(scaled, prepared.dx_mm, **prepared.gradient_kwargs())
+        grad = wavelet_gradient_magnitude(scaled, prepared.gradient_spacing, **prepared.gradient_kwargs())
         obj = np.zeros((scaled.shape[1], prepared.n_record))
         for c in range(scaled.shape[1]):
             for j, ti in enumerate(t_idx):
-                obj[c] += profile_distance(scaled[j, c], prepared.profiles[ti, c], prepared.dx_mm, lambda_,
+                obj[c] += profile_distance(scaled[j, c], prepared.profiles[ti, c], prepared.gradient_spacing, lambda_,
                                            grad_pa=grad[j, c], grad_ps=prepared.gradients[ti, c])
         out.append(obj)
     return out

@@ -403,13 +403,13 @@ def _garrote(d: np.ndarray, thr: np.ndarray) -> np.ndarray:
 
 def wavelet_gradient_magnitude(
     profiles: np.ndarray,
-    dx_mm: float,
+    spacing: float = GRADIENT_SPACING,
     *,
     wavelet: str = GRADIENT_WAVELET,
     level: int = GRADIENT_LEVEL,
     threshold_sigmas: float = GRADIENT_THRESHOLD_SIGMAS,
 ) -> np.ndarray:
-    """Robust gradient magnitude ``|grad P|`` (per mm) for Eq. (2), after Luo et al.'s wavelet approach.
+    """Robust gradient magnitude ``|grad P|`` for Eq. (2), after Luo et al.'s wavelet approach.
 
     Decomposition: a ``level``-deep *stationary* (undecimated, a-trous) wavelet transform with the
     near-symmetric ``sym4`` wavelet (``pywt.swt``) of the profile padded symmetrically to a multiple of
@@ -430,8 +430,9 @@ def wavelet_gradient_magnitude(
     Parameters
     ----------
     profiles : ndarray, shape (..., n_pixel)
-    dx_mm : float
-        Pixel pitch.
+    spacing : float
+        Sample spacing the gradient is taken over: the fit uses :data:`GRADIENT_SPACING` (1, per record
+        pixel); pass the pixel pitch in mm for a gradient per mm.
 
     Returns
     -------
@@ -447,13 +448,13 @@ def wavelet_gradient_magnitude(
     thr = (threshold_sigmas * sigma).astype(p.dtype)
     shrunk = [(a, _garrote(d, thr)) for a, d in coeffs]
     smooth = pywt.iswt(shrunk, wavelet, axis=-1)[..., left:left + n]
-    return np.abs(np.gradient(smooth, dx_mm, axis=-1))
+    return np.abs(np.gradient(smooth, spacing, axis=-1))
 
 
 def profile_distance(
     pa: np.ndarray,
     ps: np.ndarray,
-    dx_mm: float,
+    spacing: float = GRADIENT_SPACING,
     lambda_: float = 20.0,
     *,
     grad_pa: np.ndarray | None = None,
@@ -466,8 +467,8 @@ def profile_distance(
     """
     pa = np.asarray(pa, dtype=np.float64)
     ps = np.asarray(ps, dtype=np.float64)
-    ga = wavelet_gradient_magnitude(pa, dx_mm, **gradient_kwargs) if grad_pa is None else grad_pa
-    gs = wavelet_gradient_magnitude(ps, dx_mm, **gradient_kwargs) if grad_ps is None else grad_ps
+    ga = wavelet_gradient_magnitude(pa, spacing, **gradient_kwargs) if grad_pa is None else grad_pa
+    gs = wavelet_gradient_magnitude(ps, spacing, **gradient_kwargs) if grad_ps is None else grad_ps
     return np.linalg.norm(pa - ps, axis=-1) + lambda_ * np.linalg.norm(ga - gs, axis=-1)
 
 
@@ -753,7 +754,7 @@ def g_objective(objectives: Sequence[np.ndarray], grid_shape: tuple[int, int, in
 # flatness / discriminability (Sect. 6)
 
 
-def noise_distance(profiles: np.ndarray, sigma: np.ndarray, dx_mm: float, lambda_: float,
+def noise_distance(profiles: np.ndarray, sigma: np.ndarray, spacing: float, lambda_: float,
                    n_draws: int = _FLAT_NOISE_DRAWS, seed: int = 12345, **gradient_kwargs: Any) -> np.ndarray:
     """Expected Eq. (2) distance between profiles and noisy copies of themselves.
 
@@ -771,7 +772,7 @@ def noise_distance(profiles: np.ndarray, sigma: np.ndarray, dx_mm: float, lambda
     p = np.asarray(profiles, dtype=np.float64)
     rng = np.random.default_rng(seed)
     noisy = p + np.asarray(sigma) * rng.standard_normal((n_draws,) + p.shape)
-    return profile_distance(noisy, p, dx_mm, lambda_, **gradient_kwargs).mean(axis=0)
+    return profile_distance(noisy, p, spacing, lambda_, **gradient_kwargs).mean(axis=0)
 
 
 def _neighbour_indices(values: np.ndarray, i: int, factor: float, log_of) -> list[int]:
