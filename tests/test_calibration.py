@@ -147,3 +147,17 @@ def test_patch_centres_from_corners():
     assert c.shape == (24, 2)
     np.testing.assert_allclose(c[1], [30, 20])
     np.testing.assert_allclose(c[6], [10, 40])
+
+
+def test_checker_corners_are_detected_automatically():
+    from stepedge import synthetic as sy
+    from stepedge.calibration import detect_checker_corners
+
+    for shape in [(300, 280), (240, 400)]:
+        corners = sy.default_checker_corners(shape, margin=0.17)
+        scene = sy.colour_checker_scene(shape, corners)
+        rgb = scene.reshape(shape[0], 2, shape[1], 2, 3).mean(axis=(1, 3))  # developed resolution
+        found = detect_checker_corners(rgb)
+        assert np.abs(found - corners).max() <= 1.0, (found, corners)
+    with pytest.raises(ValueError, match=r"flat\.dng: colour checker not found automatically"):
+        detect_checker_corners(np.full((100, 120, 3), 0.5), source="flat.dng")

@@ -163,7 +163,8 @@ def test_table1_matches_the_paper(demo_run):
     import yaml
 
     grid = yaml.safe_load((demo_run / "config" / "config.yaml").read_text())["grid"]
-    ours = {(r["material"], r["channel"]): r for r in csv.DictReader(open(demo_run / "results" / "table1.csv"))}
+    with open(demo_run / "results" / "table1.csv") as fh:
+        ours = {(r["material"], r["channel"]): r for r in csv.DictReader(fh)}
     with open(TABLE1) as fh:
         paper = list(csv.DictReader(line for line in fh if not line.startswith("#")))
     assert len(paper) == 15
@@ -182,10 +183,11 @@ def test_table1_matches_the_paper(demo_run):
 
 @pytest.mark.slow
 def test_rerunning_one_material_reextracts_only_it(demo_run):
-    capture = demo_run / "resources" / "demo" / "captures" / "PureWhite_t0.5mm_1.dng"
-    capture.touch()
-    res = subprocess.run([SNAKEMAKE, "-n", "--quiet", "rules", "results/materials/PureWhite/profiles.csv",
-                          "results/materials/Cyan/profiles.csv"], cwd=demo_run, capture_output=True, text=True,
+    # a new photograph of one PureWhite sample (Snakemake compares contents, so a touch is not enough)
+    captures = demo_run / "resources" / "demo" / "captures"
+    shutil.copyfile(captures / "PureWhite_t0.5mm_2.dng", captures / "PureWhite_t0.5mm_1.dng")
+    res = subprocess.run([SNAKEMAKE, "results/materials/PureWhite/profiles.csv", "results/materials/Cyan/profiles.csv",
+                          "-n", "--quiet", "rules"], cwd=demo_run, capture_output=True, text=True,
                          timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
     counts = {line.split()[0]: int(line.split()[1]) for line in res.stdout.splitlines()

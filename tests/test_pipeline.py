@@ -92,3 +92,32 @@ def test_atomic_output_leaves_nothing_on_failure(tmp_path):
     with atomic_output(target) as tmp:
         tmp.write_text("done")
     assert target.read_text() == "done" and list(tmp_path.iterdir()) == [target]
+
+
+def test_user_given_profiles_go_through_the_same_stage(tmp_path):
+    from stepedge.pipeline import extract_material_stage
+
+    x = np.linspace(-6, 6, 481)
+    rows = []
+    for t in (0.5, 1.0):
+        for k in (1, 2):
+            p = tmp_path / f"white_{t}_{k}.csv"
+            level = 0.2 + 0.6 / (1 + np.exp(-x / (0.3 * t)))
+            pd.DataFrame({"x_mm": x, "R": level, "G": level * 0.9, "B": level * 0.8 + 0.001 * k}).to_csv(
+                p, index=False, float_format="%.9g")
+            rows.append(f"PureWhite\t{t}\t{k}\t{p.name}")
+    sheet = tmp_path / "samples.tsv"
+    sheet.write_text("material\tthickness_mm\tcapture\tpath\n" + "\n".join(rows) + "\n")
+    data = {"samples": str(sheet), "sample_input": "profiles", "calibration_sheet": None}
+    out = tmp_path / "out" / "profiles.csv"
+    extract_material_stage(data, "PureWhite", None, None, out, tmp_path / "out" / "qa")
+    frame = pd.read_csv(out)
+    assert sorted(frame["thickness_mm"].unique()) == [0.5, 1.0]
+    assert len(frame) == 2 * 200
+    assert np.allclose(frame["B_sd"], np.std([0.001, 0.002], ddof=1), atol=1e-6)
+    # a duplicate row in the sheet stops the stage, naming the row, and writes nothing
+    sheet.write_text(sheet.read_text() + rows[0] + "\n")
+    out2 = tmp_path / "out2" / "profiles.csv"
+    with pytest.raises(ValueError, match="row 6"):
+        extract_material_stage(data, "PureWhite", None, None, out2, tmp_path / "out2" / "qa")
+    assert not out2.exists()

@@ -65,6 +65,7 @@ __all__ = [
     "measure_reflector_albedo",
     "calibrate",
     "calibrate_from_sheet",
+    "detect_checker_corners",
     "calibration_to_dict",
     "save_calibration_json",
     "load_calibration_json",
@@ -648,17 +649,57 @@ def calibrate(
     )
 
 
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Half-open index ranges of the True runs of a 1D boolean array."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
+
+
+def detect_checker_corners(rgb: np.ndarray, grid: tuple[int, int] = (4, 6), source: str = "") -> np.ndarray:
+    """Centres of the four corner patches of a colour checker that is roughly axis-aligned in the image.
+
+    The patches are separated by a dark surround, so the columns (rows) that cross patches are brighter
+    than those that run along the gaps. The per-column (per-row) upper quartile of the luminance,
+    thresholded halfway between its low and high levels, gives one run per patch column (row); the
+    run centres give the patch grid. Returns the centres of the top-left, top-right, bottom-right and
+    bottom-left patches in pixels (x, y), the layout ``checker_corners_px`` takes.
+
+    Raises
+    ------
+    ValueError
+        When the runs do not match the grid (tilted or partly hidden chart, no dark gaps): give
+        ``checker_corners_px`` in the calibration sheet instead.
+    """
+    rows, cols = grid
+    lum = np.nanmean(np.asarray(rgb, float), axis=-1)
+    lum = ndimage.gaussian_filter(np.nan_to_num(lum), 1.0)
+    centres = []
+    for axis, n in ((0, cols), (1, rows)):
+        prof = np.percentile(lum, 75, axis=axis)
+        lo, hi = np.percentile(prof, 5), np.percentile(prof, 95)
+        runs = [r for r in _runs(prof > 0.5 * (lo + hi)) if r[1] - r[0] >= 3]
+        if len(runs) != n:
+            where = f"{source}: " if source else ""
+            raise ValueError(f"{where}colour checker not found automatically: {len(runs)} patch "
+                             f"{'columns' if axis == 0 else 'rows'} instead of {n}; give checker_corners_px "
+                             "(centres of the four corner patches) in the calibration sheet")
+        centres.append([0.5 * (a + b - 1) for a, b in runs])
+    xs, ys = centres
+    return np.array([[xs[0], ys[0]], [xs[-1], ys[0]], [xs[-1], ys[-1]], [xs[0], ys[-1]]], float)
+
+
 def calibrate_from_sheet(sheet: Any, config: CalibrationConfig = CalibrationConfig()) -> Calibration:
     """Load the raw files a :class:`stepedge.samples.CalibrationSheet` names and calibrate.
 
-    Corner points come from the sheet (``checker_corners_px``); automatic
-    chart detection is not implemented.
+    Corner points come from the sheet (``checker_corners_px``) or, when it gives none, from
+    :func:`detect_checker_corners` (an axis-aligned chart with dark gaps between the patches).
     """
     from stepedge.raw import load_raw
 
-    if sheet.checker_corners_px is None:
-        raise ValueError(f"{sheet.path}: checker_corners_px is required (automatic detection not implemented)")
     cc = load_raw(sheet.colour_checker)
+    grid = sheet.patch_grid or (config.grid_rows, config.grid_cols)
+    corners = (np.asarray(sheet.checker_corners_px, float) if sheet.checker_corners_px is not None
+               else detect_checker_corners(cc.rgb, tuple(grid), source=str(sheet.colour_checker)))
     ff = load_raw(sheet.flat_field, saturation="error")
     rf = load_raw(sheet.reflector, saturation="error")
     cfg = config
@@ -668,7 +709,7 @@ def calibrate_from_sheet(sheet: Any, config: CalibrationConfig = CalibrationConf
         cc.rgb,
         ff.rgb,
         rf.rgb,
-        np.asarray(sheet.checker_corners_px, float),
+        corners,
         sheet.square_mm,
         cfg,
         sources={
