@@ -194,3 +194,14 @@ def test_rerunning_one_material_reextracts_only_it(demo_run):
               if len(line.split()) == 2 and line.split()[1].isdigit()}
     assert counts.get("extract_profiles") == 1, res.stdout
     assert set(counts) <= {"extract_profiles", "total"}, res.stdout
+
+
+@pytest.mark.slow
+def test_report_gathers_the_figures(demo_run):
+    res = subprocess.run([SNAKEMAKE, "results/table1.csv", "--report", "results/report.html"], cwd=demo_run,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    html = (demo_run / "results" / "report.html").read_text(errors="replace")
+    for name in ("fig8_gamma.png", "fig9_best_fit.png", "fig10_distance_maps.png", "fig6_flat_field.png",
+                 "table1.csv"):
+        assert name in html, name

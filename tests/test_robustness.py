@@ -4,17 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from conftest import tiny_data
 from stepedge import robustness as R
-from stepedge.config import load_config
+from stepedge.config import load_schema, load_config
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _tiny(**section):
@@ -40,8 +37,8 @@ def test_settings_defaults_presets_and_errors():
             R.RobustnessSettings.from_mapping(bad, cfg.render)
 
 
-def test_schema_snippet_matches_the_code_defaults():
-    snippet = yaml.safe_load((ROOT / "docs" / "robustness-schema.yaml").read_text())["robustness"]
+def test_schema_section_matches_the_code_defaults():
+    snippet = load_schema()["properties"]["robustness"]
     props = snippet["properties"]
     assert set(props) == set(R.DEFAULTS)
     for key, value in R.DEFAULTS.items():
