@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import copy
+import shutil
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -28,3 +30,24 @@ def tiny_data(**render: Any) -> dict[str, Any]:
 @pytest.fixture
 def tiny_config() -> Config:
     return load_config(tiny_data())
+
+
+REPO = Path(__file__).resolve().parents[1]
+#: What a runnable copy of the workflow needs besides the installed package.
+WORKFLOW_ITEMS = ("Snakefile", "workflow", "scripts", "config", "profiles", "envs")
+
+
+def copy_workflow(dest: Path, extra: tuple[str, ...] = ()) -> Path:
+    """A runnable copy of the workflow in ``dest`` (plus ``extra`` top-level items, e.g. resources)."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for item in WORKFLOW_ITEMS + tuple(extra):
+        src = REPO / item
+        if src.is_dir():
+            shutil.copytree(src, dest / item, symlinks=True)
+        else:
+            shutil.copy2(src, dest / item)
+    link = dest / "workflow" / "schemas" / "config.schema.yaml"  # points into the package: resolve it
+    if link.is_symlink() or link.exists():
+        link.unlink()
+    shutil.copy2(REPO / "src" / "stepedge" / "config.schema.yaml", link)
+    return dest

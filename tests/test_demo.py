@@ -18,6 +18,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import copy_workflow
+
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
 TABLE1 = REPO.parent / "shared" / "reference" / "table1-vero.csv"
@@ -133,13 +135,7 @@ def _grid_steps(values: list[float], a: float, b: float) -> int:
 
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
-    work = tmp_path_factory.mktemp("demo")
-    for item in ("Snakefile", "workflow", "scripts", "config", "profiles", "envs", "resources"):
-        src = REPO / item
-        (shutil.copytree(src, work / item) if src.is_dir() else shutil.copy2(src, work / item))
-    link = work / "workflow" / "schemas" / "config.schema.yaml"
-    link.unlink(missing_ok=True)
-    shutil.copy2(REPO / "src" / "stepedge" / "config.schema.yaml", link)
+    work = copy_workflow(tmp_path_factory.mktemp("demo"), extra=("resources",))
     res = subprocess.run([SNAKEMAKE, "--cores", "2", "results/table1.csv"], cwd=work, capture_output=True,
                          text=True, timeout=1800)
     assert res.returncode == 0, res.stdout[-5000:] + res.stderr[-5000:]

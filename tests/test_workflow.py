@@ -11,24 +11,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import tiny_data
+from conftest import copy_workflow, tiny_data
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
-
-
-def _copy_workflow(dest: Path) -> Path:
-    for item in ("Snakefile", "workflow", "scripts", "config", "profiles", "envs"):
-        src = REPO / item
-        if src.is_dir():
-            shutil.copytree(src, dest / item, symlinks=True)
-        else:
-            shutil.copy2(src, dest / item)
-    # the schema link points into the package; resolve it in the copy
-    link = dest / "workflow" / "schemas" / "config.schema.yaml"
-    link.unlink()
-    shutil.copy2(REPO / "src" / "stepedge" / "config.schema.yaml", link)
-    return dest
 
 
 def _snakemake(workdir: Path, *args: str, timeout: int = 600) -> subprocess.CompletedProcess:
@@ -61,7 +47,7 @@ def test_paper_config_plans_every_record():
     ],
 )
 def test_bad_config_stops_before_any_job(tmp_path, patch, key):
-    work = _copy_workflow(tmp_path)
+    work = copy_workflow(tmp_path)
     data = yaml.safe_load((work / "config" / "config.yaml").read_text())
     for section, values in patch.items():
         if isinstance(values, dict):
@@ -78,7 +64,7 @@ def test_bad_config_stops_before_any_job(tmp_path, patch, key):
 
 @pytest.mark.slow
 def test_tiny_run_end_to_end_and_rerun_renders_only_missing(tmp_path):
-    work = _copy_workflow(tmp_path)
+    work = copy_workflow(tmp_path)
     (work / "tiny.yaml").write_text(yaml.safe_dump(tiny_data()))
     targets = ("results/dictionary/dictionary.zarr", "results/dictionary/fig7_dictionary.png")
     res = _snakemake(work, *targets, "--cores", "2", "--configfile", "tiny.yaml")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -25,17 +24,9 @@ _reference: dict[str, dict[str, bytes]] = {}
 
 def copy_workflow(dest: Path, data: Mapping[str, Any] | None = None) -> Path:
     """A runnable copy of the workflow in ``dest`` (with ``run.yaml`` holding ``data``, if given)."""
-    dest.mkdir(parents=True, exist_ok=True)
-    for item in ("Snakefile", "workflow", "scripts", "config", "profiles", "envs"):
-        src = REPO / item
-        if src.is_dir():
-            shutil.copytree(src, dest / item, symlinks=True)
-        else:
-            shutil.copy2(src, dest / item)
-    link = dest / "workflow" / "schemas" / "config.schema.yaml"  # points into the package: resolve it
-    if link.is_symlink() or link.exists():
-        link.unlink()
-    shutil.copy2(REPO / "src" / "stepedge" / "config.schema.yaml", link)
+    from conftest import copy_workflow as copy_tree
+
+    copy_tree(dest)
     if data is not None:
         (dest / CONFIG).write_text(yaml.safe_dump(dict(data)))
     return dest
