@@ -6,7 +6,6 @@ the final store bytes with those of one uninterrupted ``--cores 2`` run of the s
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 from pathlib import Path

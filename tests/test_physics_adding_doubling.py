@@ -85,7 +85,6 @@ cores; the Monte Carlo tests need Mitsuba's ``llvm_ad_rgb`` variant).
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest

@@ -24,6 +24,10 @@ __all__ = [
     "reflector_albedos_from_calibration",
     "calibrate_stage",
     "extract_material_stage",
+    "fit_global_stage",
+    "fit_material_stage",
+    "tables_stage",
+    "render_back_stage",
 ]
 
 
