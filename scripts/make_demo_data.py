@@ -56,10 +56,17 @@ def main() -> int:
     if out.exists():
         shutil.rmtree(out)
     tmp.rename(out)
-    (REPO / "config" / "samples.tsv").write_text(manifest["samples"])
-    (REPO / "config" / "calibration.yaml").write_text(manifest["calibration"])
-    print(f"wrote {out} ({sum(p.stat().st_size for p in out.rglob('*') if p.is_file()) / 1e6:.1f} MB), "
-          "config/samples.tsv, config/calibration.yaml")
+    written = [str(out)]
+    for name, key in (("samples.tsv", "samples"), ("calibration.yaml", "calibration")):
+        sheet = REPO / "config" / name
+        if sheet.exists() and "resources/demo/" not in sheet.read_text():
+            # a sheet of the user's own: never overwritten; the demo's goes beside the demo data
+            sheet = out / name
+            print(f"config/{name} is not the demo's sheet: left as it is, the demo's written to {sheet}",
+                  file=sys.stderr)
+        sheet.write_text(manifest[key])
+        written.append(str(sheet.relative_to(REPO)))
+    print(f"wrote {', '.join(written)} ({sum(p.stat().st_size for p in out.rglob('*') if p.is_file()) / 1e6:.1f} MB)")
     return 0
 
 
