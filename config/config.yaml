@@ -13,11 +13,13 @@ setup:
     roughness: 0.0
   illumination: {kind: ring, theta_min_deg: 30.0, theta_max_deg: 60.0}
   record: {pixels: 200, width_mm: 10.0, height_mm: 10.0}
-grid:   # the paper's full mu and alpha axes (Sect. 5.3), three anisotropies, both thicknesses: 9,348 records
+grid:   # the paper's full mu and alpha axes (Sect. 5.3), three anisotropies: 14,022 records. The samples
+        # are 0.5 and 1 mm; the 0.2 mm records tell which thickness would make a flat channel
+        # discriminable (Sect. 6)
   mu_per_mm: [1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0, 3.25, 3.5, 3.75, 4.0, 4.5, 5.0, 5.5, 6.0, 6.5, 7.0, 7.5, 8.0, 9.0, 10.0, 11.0, 12.0, 13.0, 14.0, 15.0, 16.0, 17.0, 18.0, 19.0, 20.0, 22.0, 24.0, 26.0, 28.0, 30.0]
   alpha: [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.875, 0.9, 0.915, 0.92, 0.93, 0.94, 0.95, 0.96, 0.97, 0.98, 0.99, 0.993, 0.995, 0.996, 0.997, 0.998, 0.999, 0.9991, 0.9993, 0.9995, 0.9997, 0.9999, 0.99993, 0.99999]
   g: [0.2, 0.4, 0.6]
-  t_mm: [0.5, 1.0]
+  t_mm: [0.2, 0.5, 1.0]
 render:
   variant: llvm_ad_rgb
   integrator: fast         # stepedge.fastpath: one path set per (t, g, mu) -> whole alpha axis, all channels
@@ -27,5 +29,5 @@ render:
   spp_per_pass: 512
   max_depth: 1024
   seed: 1
-  shard_size: 12           # path sets per job (19 jobs)
+  shard_size: 12           # path sets per job (29 jobs)
   threads: 1

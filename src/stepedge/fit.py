@@ -302,6 +302,7 @@ class FlatnessReport:
     decay_per_mm : float
         Beer-Lambert rate ``k`` of the neighbour separation vs thickness, ``s(t) = s(t0) exp(-k (t-t0))``.
     decay_source : str
+        ``"dictionary_interpolated"`` (between two dictionary thicknesses that bracket the threshold),
         ``"dictionary"`` (log-linear fit over the dictionary thicknesses) or ``"beer_lambert_2mu"``.
     suggested_thickness_mm : float or None
         Thickness at which the separation reaches the noise threshold (flagged channels only).
@@ -866,19 +867,38 @@ def assess_flatness(
     suggestion = None
     upper = False
     if worst is not None:
-        s = s_axis[worst]
-        t = prepared.t_mm[t_idx]
+        # the separation at every thickness the dictionary holds, not only the sample's: records at
+        # thinner (or thicker) t show where the channel becomes discriminable
+        t_all = np.arange(prepared.t_mm.size)
+        best_all = prepared.profiles[t_all, c, best_index]
+        best_g_all = prepared.gradients[t_all, c, best_index]
+        s = np.min([np.linalg.norm(prepared.profiles[t_all, c, n] - best_all, axis=-1)
+                    + config.lambda_ * np.linalg.norm(prepared.gradients[t_all, c, n] - best_g_all, axis=-1)
+                    for a, n in probes if a == worst], axis=0)
+        se_all = (prepared.stderr[t_all, c, best_index].astype(np.float64) if prepared.stderr is not None
+                  else np.zeros_like(best_all))
+        floor_all = noise_distance(best_all, np.sqrt(2.0) * se_all, dx, config.lambda_, **kw)
+        t = prepared.t_mm
         order = np.argsort(t)
-        target = thr * float(delta_t.mean())  # one extra sample must beat its own noise distance
-        ok = s > floor_t
-        if np.count_nonzero(ok) >= 2 and np.ptp(t[ok]) > 0:
+        # one extra sample must beat the noise distance of the measurement (taken as that at the
+        # sample's own thicknesses)
+        target = thr * float(delta_t.mean())
+        ok = s > floor_all
+        t_star = np.nan
+        for lo, hi in zip(order[:-1], order[1:]):  # a bracket: resolved at lo, not at hi (or vice versa)
+            if ok[lo] and ok[hi] and (s[lo] - target) * (s[hi] - target) < 0:
+                frac = (np.log(target) - np.log(s[lo])) / (np.log(s[hi]) - np.log(s[lo]))
+                t_star, source = float(t[lo] + frac * (t[hi] - t[lo])), "dictionary_interpolated"
+                k = float(-(np.log(s[hi]) - np.log(s[lo])) / (t[hi] - t[lo]))
+                break
+        if not np.isfinite(t_star) and np.count_nonzero(ok) >= 2 and np.ptp(t[ok]) > 0:
             slope, intercept = np.polyfit(t[ok], np.log(s[ok]), 1)
             k, source = float(-slope), "dictionary"
             t_star = (np.log(target) - intercept) / slope if slope != 0 else np.nan
-        else:
+        elif not np.isfinite(t_star):
             t0 = float(t[order[0]])
-            upper = bool(s[order[0]] <= floor_t[order[0]])
-            s0 = float(max(s[order[0]], floor_t[order[0]], 1e-300))
+            upper = bool(s[order[0]] <= floor_all[order[0]])
+            s0 = float(max(s[order[0]], floor_all[order[0]], 1e-300))
             t_star = t0 - np.log(target / s0) / k
         if flagged and np.isfinite(t_star) and t_star > 0:
             suggestion = float(t_star)
