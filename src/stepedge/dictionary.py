@@ -33,6 +33,7 @@ import numpy as np
 
 from stepedge import __version__
 from stepedge.config import Config, Grid
+from stepedge.io import atomic_output, source_hash
 from stepedge.render import derive_seed
 
 __all__ = [
@@ -111,15 +112,8 @@ RECORD_MODULES = ("config", "setup", "scene", "render", "fastpath")
 
 
 def code_digest() -> str:
-    """SHA-256 over the source of :data:`RECORD_MODULES` (the ones present)."""
-    from importlib import resources as ir
-
-    h = hashlib.sha256()
-    for name in RECORD_MODULES:
-        res = ir.files("stepedge").joinpath(f"{name}.py")
-        if res.is_file():
-            h.update(name.encode() + b"\0" + res.read_bytes() + b"\0")
-    return h.hexdigest()
+    """SHA-256 over the source of :data:`RECORD_MODULES`."""
+    return source_hash(*RECORD_MODULES)
 
 
 def provenance(config: Config) -> dict[str, Any]:
@@ -143,17 +137,10 @@ def setup_digest(config: Config) -> str:
 
 
 def _atomic_savez(path: Path, **arrays: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_output(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+        fh.flush()
+        os.fsync(fh.fileno())
 
 
 def render_shard(config: Config, shard_index: int, out_path: str | Path) -> None:

@@ -835,7 +835,6 @@ def assess_flatness(
     sig_tot = np.sqrt(sig_meas**2 + se**2)
     delta_t = noise_distance(best_p, sig_tot, dx, config.lambda_, **kw)
     delta = float(delta_t.sum())
-    floor_t = noise_distance(best_p, np.sqrt(2.0) * se, dx, config.lambda_, **kw)
 
     def flat_index(jg, jm, ja):
         return int(np.ravel_multi_index((jg, jm, ja), prepared.grid_shape))

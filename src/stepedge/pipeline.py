@@ -14,9 +14,10 @@ import json
 import os
 import shutil
 from pathlib import Path
-from typing import Any, Iterator, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 from stepedge.config import Config, load_config
+from stepedge.io import atomic_output
 
 __all__ = [
     "atomic_output",
@@ -29,22 +30,6 @@ __all__ = [
     "tables_stage",
     "render_back_stage",
 ]
-
-
-@contextlib.contextmanager
-def atomic_output(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary sibling path; rename it onto ``path`` only if the block succeeds."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.partial-{os.getpid()}{path.suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if tmp.is_dir():
-            shutil.rmtree(tmp)
-        elif tmp.exists():
-            tmp.unlink()
 
 
 def reflector_albedos_from_calibration(calibration: Mapping[str, Any]) -> tuple[tuple[float, ...], tuple[float, ...]]:

@@ -149,15 +149,10 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
 def code_version(*modules: str) -> str:
     """``stepedge.__version__`` plus a hash of the named modules' source: a rule whose output depends on
     library code carries this in its params, so that changing that code (and only that code) reruns it."""
-    import hashlib
-    from importlib import resources
-
     import stepedge
+    from stepedge.io import source_hash
 
-    h = hashlib.sha256()
-    for name in sorted(set(modules)):
-        h.update(name.encode() + b"\0" + resources.files("stepedge").joinpath(f"{name}.py").read_bytes())
-    return f"{stepedge.__version__}+{h.hexdigest()[:12]}"
+    return f"{stepedge.__version__}+{source_hash(*modules)[:12]}"
 
 
 def plan_or_exit(data: Mapping[str, Any]) -> Plan:
