@@ -10,6 +10,7 @@ resources/demo/ unless --force is given. See resources/demo/README.md.
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import sys
 from pathlib import Path
@@ -47,12 +48,19 @@ def main() -> int:
     spec = DemoSpec()
     if args.truth_from:
         truth = read_truth_profiles(args.truth_from)
+        # the earlier run's record of how its truth was rendered, when it sits beside the truth
+        beside = Path(args.truth_from).with_name("truth_parameters.json")
+        truth_render = json.loads(beside.read_text()).get("truth_render") if beside.exists() else None
+        if truth_render is None:
+            print(f"{beside}: no truth_render record; truth_parameters.json will not say how the truth "
+                  "was rendered", file=sys.stderr)
     else:
         truth = truth_profiles(config, materials, spec.thicknesses_mm, args.paths_per_set, args.seed)
+        truth_render = {"paths_per_set": args.paths_per_set, "seed": args.seed}
     tmp = out.with_name(".demo.partial")
     if tmp.exists():
         shutil.rmtree(tmp)
-    manifest = write_demo_dataset(tmp, config, materials, truth, spec)
+    manifest = write_demo_dataset(tmp, config, materials, truth, spec, truth_render)
     if out.exists():
         shutil.rmtree(out)
     tmp.rename(out)

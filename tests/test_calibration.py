@@ -71,7 +71,8 @@ def test_calibration_json_layout(calibration, tmp_path):
     d = ca.load_calibration_json(p)
     assert d["schema"] == "stepedge.calibration/1"
     assert set(d["linearity"]) == {"R", "G", "B"}
-    assert set(d["linearity"]["G"]) == {"gain", "offset", "r_squared", "worst_deviation"}
+    assert set(d["linearity"]["G"]) == {"gain", "offset", "free_offset", "r_squared", "worst_deviation"}
+    assert d["config"]["linearity_offset"] == "zero" and d["linearity"]["G"]["offset"] == 0.0
     assert len(d["reflector"]["white_rgb"]) == 3 and len(d["reflector"]["black_rgb"]) == 3
     assert d["flat_field"]["mean_abs_deviation_rgb"][0] < 0.01
     levels = d["flat_field"]["iso_levels_region"]
@@ -99,6 +100,30 @@ def test_gamma_encoded_checker_is_caught(captures):
         ca.check_linearity(fits, source="checker.png")
     lin = ca.fit_linearity(ca.measure_patches(rgb, centres, 8).mean_rgb[idx], ca.reference_patch_rgb()[idx])
     ca.check_linearity(lin)  # linear: no error, no warning
+
+
+def test_linearity_offset_modes():
+    """'zero' puts the line through the origin and reports a pedestal as free_offset; 'fit' subtracts it."""
+    ref = ca.reference_patch_rgb()[list(ca.NEUTRAL_INDICES)]
+    pedestal = np.array([0.002, -0.001, 0.0])
+    meas = 0.5 * ref + pedestal
+    zero = ca.fit_linearity(meas, ref)
+    fitted = ca.fit_linearity(meas, ref, "fit")
+    for c in range(3):
+        assert zero[c].offset == 0.0
+        assert zero[c].free_offset == pytest.approx(pedestal[c] / 0.5, abs=1e-12)
+        assert fitted[c].gain == pytest.approx(0.5, rel=1e-12)
+        assert fitted[c].offset == pytest.approx(pedestal[c], abs=1e-12)
+    # a clean linear response gives the exact gain through the origin
+    exact = ca.fit_linearity(0.5 * ref, ref)
+    assert [f.gain for f in exact] == pytest.approx([0.5] * 3, rel=1e-12)
+    assert all(abs(f.free_offset) < 1e-12 for f in exact)
+    # the pedestal shows in the through-origin fit's worst deviation (its residuals)
+    assert zero[0].worst_deviation > 0.5 * abs(pedestal[0]) / 0.5
+    with pytest.raises(ValueError, match="offset_mode 'none'"):
+        ca.fit_linearity(meas, ref, "none")
+    with pytest.raises(ValueError, match="calibration.linearity_offset: 'none'"):
+        ca.CalibrationConfig.from_mapping({"linearity_offset": "none"})
 
 
 def test_mildly_nonlinear_warns():

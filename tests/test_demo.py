@@ -30,7 +30,8 @@ EDGE_ZONE_MM = 0.5
 
 
 def calibration_sigma(cal: dict, cam: dict, spacing_px: float, level: np.ndarray, channel: int) -> np.ndarray:
-    """Standard error of a reflectance factor from the calibration's neutral-patch fit (gain, offset):
+    """Standard error of a reflectance factor from the calibration's neutral-patch fit (gain, and offset
+    when the calibration fits one):
     each patch mean carries the camera's Poisson noise averaged over its window (the calibration's
     patch_window_fraction of the patch spacing, squared), and the weighted linear fit propagates it to
     (measured - offset) / gain."""
@@ -40,9 +41,12 @@ def calibration_sigma(cal: dict, cam: dict, spacing_px: float, level: np.ndarray
     photosites = (1.0, 2.0, 1.0)[channel]
     electrons_per_unit = (cam["white_level"] - cam["black_level"]) * cam["electrons_per_dn"] * photosites
     sigma = np.sqrt(np.maximum(meas, 1e-6) / electrons_per_unit / n_px)
+    gain = cal["linearity"]["RGB"[channel]]["gain"]
+    if cal["config"]["linearity_offset"] == "zero":  # through the origin: only the gain is uncertain
+        var_gain = 1.0 / float((ref**2 / sigma**2).sum())
+        return np.abs(level) * np.sqrt(var_gain) / gain
     x = np.column_stack([ref, np.ones_like(ref)])
     cov = np.linalg.inv(x.T @ (x / sigma[:, None] ** 2))  # [[var_gain, cov], [cov, var_offset]]
-    gain = cal["linearity"]["RGB"[channel]]["gain"]
     var = cov[1, 1] + level**2 * cov[0, 0] + 2 * level * cov[0, 1]
     return np.sqrt(np.maximum(var, 0.0)) / gain
 
@@ -82,7 +86,8 @@ def profile_agreement(results: Path, demo: Path) -> dict[tuple[str, float, str],
 
     The noise has four parts: the captures' own (their between-capture spread) and the records'
     Monte Carlo noise that the camera's defocus smooths away, both independent per pixel, and the
-    calibration's neutral-patch fit and the flat field, common to all pixels of a profile. Away from the edge: ``z_common``, the mean difference over the calibration and capture
+    calibration's neutral-patch fit and the flat field, common to all pixels of a profile. (The
+    records' own Monte Carlo error is not noise here: the captures were made from them.) Away from the edge: ``z_common``, the mean difference over the calibration and capture
     noise; ``mean_z2_resid`` and ``max_z_resid``, the pixel-to-pixel residual (after a common gain and
     offset) over the capture noise. Near the edge: ``z_edge``, the integral of the difference over
     its noise plus the step times EDGE_POSITION_TOL_PX (the camera's defocus and the resampling move

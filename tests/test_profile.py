@@ -113,9 +113,25 @@ def test_robust_average_ignores_bubble_and_scratch():
     # left: edge wobble of ~0.1 px (6 um) on the steepest channel, and noise
     assert diff.max() < 0.006 and diff.mean() < 0.0015
     assert abs(p_dirty.edge.x0_px - p_clean.edge.x0_px) < 0.2
-    mean_cfg = pr.ProfileConfig(crop_mm=(10.0, 8.0), trim_fraction=0.0)
+    mean_cfg = pr.ProfileConfig(crop_mm=(10.0, 8.0), average="trimmed", trim_fraction=0.0)
     p_mean = pr.extract_profile(_developed(dirty, cam, 3), **{**kw, "config": mean_cfg})
     assert np.abs(p_mean.rgb - p_clean.rgb).max() > 0.01  # the defects matter without robustness
+
+
+def test_clipped_mean_is_unbiased_for_photon_counts():
+    """Dark channels are a few electrons per pixel: a skewed Poisson distribution. The clipped mean
+    stays within 4 standard errors of the true level and its stderr matches the columns' scatter; a
+    20 % quantile trim is biased low by many standard errors (the reason it is not the default)."""
+    rng = np.random.default_rng(11)
+    level_e = 6.8
+    crop = (rng.poisson(level_e, size=(230, 4000, 3)) + rng.normal(0.0, 2.0, size=(230, 4000, 3)))
+    crop[5, :, :] = 500.0  # a bright defect row in every column
+    m, se = pr.robust_row_average(crop, "clipped")
+    pooled_se = np.sqrt((se**2).sum()) / se.size
+    assert abs(m.mean() - level_e) < 4 * pooled_se
+    assert 0.9 < m.std() / np.sqrt((se**2).mean()) < 1.1
+    t, _ = pr.robust_row_average(crop, "trimmed", 0.2)
+    assert level_e - t.mean() > 20 * pooled_se
 
 
 def test_robust_row_average_median():

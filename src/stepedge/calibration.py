@@ -6,8 +6,15 @@ level, 1 = white level):
 * a colour checker (24 patches, 4 x 6): the six neutral patches are fitted
   per channel against reference reflectances, ``measured = gain * reference +
   offset``; gain/offset define the reflectance-factor scale used everywhere
-  downstream (reflectance = (value - offset) / gain). A gamma-encoded or
-  otherwise non-linear image shows as a large worst deviation / low R^2.
+  downstream (reflectance = (value - offset) / gain). By default
+  (``linearity_offset: zero``) the offset is 0: the developed raw's zero is the
+  black level read from the file, and an intercept fitted to six patches is
+  mostly their noise, which (value - offset) / gain would add to every dark
+  profile (on the demo, 2.5e-4 of the reflectance scale: a quarter of the
+  level of the darkest channels). The free intercept is still fitted and
+  reported (``free_offset``, in reflectance units) as a diagnostic;
+  ``linearity_offset: fit`` uses it (e.g. for veiling glare). A gamma-encoded
+  or otherwise non-linear image shows as a large worst deviation / low R^2.
 * a flat field (white paper in the sample plane): smoothed relative-intensity
   map normalised to 1 over the measurement region; the region's mean absolute
   deviation must stay within ``flat_max_deviation`` (paper: 1 %).
@@ -89,6 +96,10 @@ NEUTRAL_INDICES: tuple[int, ...] = (18, 19, 20, 21, 22, 23)
 """Indices of the six neutral patches, white first."""
 
 
+#: ``calibration.linearity_offset``: the raw black level is the zero, or the neutral patches' intercept is
+LINEARITY_OFFSET_MODES = ("zero", "fit")
+
+
 @dataclass(frozen=True)
 class CalibrationConfig:
     """Calibration settings (config section ``calibration``)."""
@@ -101,6 +112,7 @@ class CalibrationConfig:
     linearity_warn_deviation: float = 0.01
     linearity_max_deviation: float = 0.03
     linearity_min_r_squared: float = 0.999
+    linearity_offset: str = "zero"
     flat_sigma_px: float = 8.0
     flat_region_mm: float = 10.0
     flat_region_centre_px: tuple[float, float] | None = None
@@ -118,6 +130,9 @@ class CalibrationConfig:
             raise ValueError(f"unknown calibration config keys: {sorted(unknown)}")
         if m.get("flat_region_centre_px") is not None:
             m["flat_region_centre_px"] = tuple(float(v) for v in m["flat_region_centre_px"])
+        if m.get("linearity_offset", "zero") not in LINEARITY_OFFSET_MODES:
+            raise ValueError(f"calibration.linearity_offset: {m['linearity_offset']!r} is not one of "
+                             f"{list(LINEARITY_OFFSET_MODES)}")
         return cls(**m)
 
 
@@ -151,14 +166,19 @@ class PatchMeasurement:
 class ChannelLinearity:
     """Linear fit of one channel: measured = gain * reference + offset.
 
-    ``worst_deviation`` is the largest |residual| / gain over the neutral
-    patches, i.e. in reflectance-factor units.
+    ``gain`` and ``offset`` are the scale used downstream (``offset`` is 0 when
+    the fit goes through the origin). ``worst_deviation`` is the largest
+    |residual| / gain over the neutral patches, i.e. in reflectance-factor
+    units; ``r_squared`` is that model's. ``free_offset`` is the intercept of
+    the unconstrained line, / its gain (reflectance units): a diagnostic of the
+    black level.
     """
 
     gain: float
     offset: float
     r_squared: float
     worst_deviation: float
+    free_offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -319,23 +339,33 @@ def measure_patches(rgb: np.ndarray, centres_px: np.ndarray, half_size_px: float
     )
 
 
-def fit_linearity(measured: np.ndarray, reference: np.ndarray) -> tuple[ChannelLinearity, ...]:
+def fit_linearity(measured: np.ndarray, reference: np.ndarray, offset_mode: str = "zero") -> tuple[ChannelLinearity, ...]:
     """Fit measured = gain * reference + offset per channel (least squares).
 
     Parameters
     ----------
     measured, reference : ndarray, shape (n_patches, 3)
+    offset_mode : {"zero", "fit"}
+        "zero": the line goes through the origin (offset 0); "fit": the intercept is fitted too.
+        Either way the free line's intercept is reported as ``free_offset``.
     """
+    if offset_mode not in LINEARITY_OFFSET_MODES:
+        raise ValueError(f"offset_mode {offset_mode!r} is not one of {list(LINEARITY_OFFSET_MODES)}")
     measured, reference = np.asarray(measured, float), np.asarray(reference, float)
     out = []
     for c in range(measured.shape[1]):
         x, y = reference[:, c], measured[:, c]
-        gain, offset = np.polyfit(x, y, 1)
+        free_gain, free_offset = np.polyfit(x, y, 1)
+        if offset_mode == "fit":
+            gain, offset = float(free_gain), float(free_offset)
+        else:
+            gain, offset = float(x @ y / (x @ x)), 0.0
         resid = y - (gain * x + offset)
         ss_tot = float(((y - y.mean()) ** 2).sum())
         r2 = 1.0 - float((resid**2).sum()) / ss_tot if ss_tot > 0 else 0.0
         worst = float(np.abs(resid).max() / gain) if gain > 0 else float("inf")
-        out.append(ChannelLinearity(float(gain), float(offset), r2, worst))
+        free = float(free_offset / free_gain) if free_gain > 0 else float("nan")
+        out.append(ChannelLinearity(gain, offset, r2, worst, free))
     return tuple(out)
 
 
@@ -616,7 +646,7 @@ def calibrate(
         raise ValueError(f"{src_cc}: saturated (or masked) pixels in neutral patches {bad}; reduce exposure")
     reference = reference_patch_rgb(config.camera_sensitivities, config.illuminant)[idx]
     measured = patches.mean_rgb[idx]
-    fits = fit_linearity(measured, reference)
+    fits = fit_linearity(measured, reference, config.linearity_offset)
     check_linearity(
         fits,
         warn_deviation=config.linearity_warn_deviation,
@@ -760,6 +790,7 @@ def calibration_to_dict(cal: Calibration) -> dict[str, Any]:
             name: {
                 "gain": _r(f.gain),
                 "offset": _r(f.offset),
+                "free_offset": _r(f.free_offset),
                 "r_squared": _r(f.r_squared, 8),
                 "worst_deviation": _r(f.worst_deviation),
             }

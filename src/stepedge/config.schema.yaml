@@ -45,6 +45,7 @@ properties:
       linearity_warn_deviation: {description: Worst deviation of a neutral patch from the linear fit above which a warning is given., type: number, exclusiveMinimum: 0, default: 0.01}
       linearity_max_deviation: {description: Worst deviation above which the camera response is refused as non-linear (e.g. a gamma-encoded image)., type: number, exclusiveMinimum: 0, default: 0.03}
       linearity_min_r_squared: {description: Smallest R-squared of the neutral-patch linear fit accepted., type: number, minimum: 0, maximum: 1, default: 0.999}
+      linearity_offset: {description: "Offset of the neutral-patch line: 'zero' (through the origin: the raw black level read from the file is the zero) or 'fit' (the intercept is fitted and subtracted, e.g. for veiling glare). The free intercept is reported either way.", type: string, enum: [zero, fit], default: zero}
       flat_sigma_px: {description: Gaussian smoothing of the flat-field map in pixels., type: number, exclusiveMinimum: 0, default: 8.0}
       flat_region_mm: {description: Side of the central measurement region in mm., type: number, exclusiveMinimum: 0, default: 10.0}
       flat_region_centre_px: {description: "Centre [x, y] of the measurement region in pixels; null for the image centre.", type: ["array", "null"], items: {type: number}, minItems: 2, maxItems: 2, default: null}
@@ -57,8 +58,9 @@ properties:
     default: {}
     additionalProperties: false
     properties:
-      average: {description: "Robust average along the edge: 'trimmed' mean or 'median'.", type: string, enum: [trimmed, median], default: trimmed}
+      average: {description: "Robust average along the edge: 'clipped' mean (rows beyond clip_sigmas robust sd of the median dropped; unbiased for skewed photon counts), 'trimmed' mean (biased low for dark, low-count channels) or 'median'.", type: string, enum: [clipped, trimmed, median], default: clipped}
       trim_fraction: {description: Fraction of rows trimmed at each end for the trimmed mean., type: number, minimum: 0, exclusiveMaximum: 0.5, default: 0.2}
+      clip_sigmas: {description: "Clipping distance of the clipped mean, in robust sd (1.4826 MAD).", type: number, exclusiveMinimum: 0, default: 4.0}
       crop_centre_y_px: {description: "Row on which the crop is centred; null for the image centre.", type: ["number", "null"], default: null}
       max_angle_deg: {description: Largest edge tilt searched in degrees., type: number, exclusiveMinimum: 0, maximum: 45, default: 10.0}
       edge_window_px: {description: Half-width in pixels of the per-row window used to refine the edge., type: integer, minimum: 2, default: 8}

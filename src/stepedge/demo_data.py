@@ -18,7 +18,7 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -77,7 +77,8 @@ against known truth. Nothing here is a real photograph.
   (ColorChecker N Ohta reflectances through the Nikon 5100 sensitivities under D55; white paper;
   the bare checkerboard reflector with 3 mm squares).
 - `truth_profiles.csv`: the virtual-setup records the captures were made from (reflectance factors).
-- `truth_parameters.json`: the materials' parameters, reflector albedos and camera model (seed {seed}).
+- `truth_parameters.json`: the materials' parameters, reflector albedos, camera model (seed {seed}) and
+  how the truth was rendered (`truth_render`: fast-renderer paths per set and seed).
 """
 
 
@@ -143,8 +144,14 @@ def _interp(x_mm: np.ndarray, values: np.ndarray):
 
 
 def write_demo_dataset(out_dir: str | Path, config: Config, materials: Sequence[Material],
-                       truth: dict[tuple[str, float], np.ndarray], spec: DemoSpec = DemoSpec()) -> dict[str, str]:
-    """Write the DNG captures, calibration images, sheets' truth and a manifest; return the manifest."""
+                       truth: dict[tuple[str, float], np.ndarray], spec: DemoSpec = DemoSpec(),
+                       truth_render: Mapping[str, int] | None = None) -> dict[str, str]:
+    """Write the DNG captures, calibration images, sheets' truth and a manifest; return the manifest.
+
+    ``truth_render`` ({"paths_per_set": N, "seed": S}) says how the truth profiles were rendered; it is
+    stored in ``truth_parameters.json``, so that a comparison can count the truth's own Monte Carlo
+    error (a record's error is mostly common to its pixels: every path's weight spreads over them).
+    """
     out = Path(out_dir)
     (out / "captures").mkdir(parents=True, exist_ok=True)
     (out / "calibration").mkdir(parents=True, exist_ok=True)
@@ -184,7 +191,8 @@ def write_demo_dataset(out_dir: str | Path, config: Config, materials: Sequence[
     with open(out / "truth_parameters.json", "w") as fh:
         json.dump({"materials": [dataclasses.asdict(m) for m in materials], "reflector_white_rgb": white,
                    "reflector_black_rgb": black, "pixel_pitch_um": spec.pixel_pitch_um,
-                   "camera": dataclasses.asdict(cam)}, fh, indent=1)
+                   "camera": dataclasses.asdict(cam),
+                   "truth_render": dict(truth_render) if truth_render else None}, fh, indent=1)
     (out / "README.md").write_text(DEMO_README.format(pitch=spec.pixel_pitch_um, seed=spec.seed))
     manifest["samples"] = "\n".join(["material\tthickness_mm\tcapture\tpath"]
                                     + [f"{m}\t{t:g}\t{k}\t../resources/demo/{p}" for m, t, k, p in sample_rows]) + "\n"

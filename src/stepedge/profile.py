@@ -13,10 +13,14 @@ Pipeline of :func:`extract_profile` for one capture:
    stage decides how to treat them;
 3. locate the edge (:func:`stepedge.edge.locate_edge`) and resample a crop of
    ``crop_mm`` centred on it so that the edge is vertical, dark side left;
-4. average along the edge *robustly*: per column, a trimmed mean (values
-   outside the ``trim_fraction`` and ``1 - trim_fraction`` quantiles dropped)
-   or the median, so that a bubble, dust speck or scratch does not move the
-   profile;
+4. average along the edge *robustly*, so that a bubble, dust speck or scratch
+   does not move the profile: per column, by default a clipped mean (rows
+   farther than ``clip_sigmas`` robust sd, 1.4826 MAD, from the median
+   dropped), else a trimmed mean (values outside the ``trim_fraction`` and
+   ``1 - trim_fraction`` quantiles dropped) or the median. The clipped mean is
+   the default because it is unbiased for skewed photon counts: a quantile
+   trim is not (a 20 % trim lowers a 7-electron Poisson level by 1.2 %, the
+   level of the darkest demo channels), nor is the median;
 5. resample area-weighted onto the dictionary grid: ``record_pixels`` (200)
    bins across ``crop_mm[0]`` (10 mm), centres x_mm = -5 + (i + 0.5) * 0.05.
 
@@ -67,8 +71,9 @@ class ProfileConfig:
 
     crop_mm: tuple[float, float] = (10.0, 10.0)
     record_pixels: int = 200
-    average: Literal["trimmed", "median"] = "trimmed"
+    average: Literal["clipped", "trimmed", "median"] = "clipped"
     trim_fraction: float = 0.2
+    clip_sigmas: float = 4.0
     crop_centre_y_px: float | None = None
     max_angle_deg: float = 10.0
     edge_window_px: int = 8
@@ -130,7 +135,8 @@ def grid_x_mm(record_pixels: int = 200, width_mm: float = 10.0) -> np.ndarray:
 
 
 def robust_row_average(
-    crop_rgb: np.ndarray, method: Literal["trimmed", "median"] = "trimmed", trim_fraction: float = 0.2
+    crop_rgb: np.ndarray, method: Literal["clipped", "trimmed", "median"] = "clipped",
+    trim_fraction: float = 0.2, clip_sigmas: float = 4.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Average a rectified crop along the edge (over rows), robustly.
 
@@ -138,22 +144,32 @@ def robust_row_average(
     ----------
     crop_rgb : ndarray (rows, cols, 3)
         NaN samples are ignored.
-    method : {"trimmed", "median"}
-        Quantile-trimmed mean or median per column.
+    method : {"clipped", "trimmed", "median"}
+        Per column: mean of the rows within ``clip_sigmas`` robust sd (1.4826 MAD) of the median,
+        quantile-trimmed mean, or median.
     trim_fraction : float
         Fraction cut at each end for the trimmed mean.
+    clip_sigmas : float
+        Clipping distance of the clipped mean, in robust sd.
 
     Returns
     -------
     mean : ndarray (cols, 3)
     se : ndarray (cols, 3)
-        Standard error from the robust spread (1.4826 MAD) of the rows.
+        Standard error: the kept rows' sd over sqrt(kept) for the clipped mean, else from the robust
+        spread (1.4826 MAD) of the rows.
     """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         med = np.nanmedian(crop_rgb, axis=0)
         n = np.isfinite(crop_rgb).sum(axis=0)
         mad = 1.4826 * np.nanmedian(np.abs(crop_rgb - med), axis=0)
+        if method == "clipped":
+            kept = np.where(np.abs(crop_rgb - med) <= clip_sigmas * mad, crop_rgb, np.nan)
+            mean = np.nanmean(kept, axis=0)
+            n_kept = np.isfinite(kept).sum(axis=0)
+            sd = np.nanstd(kept, axis=0, ddof=1) if kept.shape[0] > 1 else np.zeros_like(mean)
+            return mean, np.nan_to_num(sd) / np.sqrt(np.maximum(n_kept, 1))
         if method == "median":
             mean = med
             n_eff = n * 2 / np.pi  # efficiency of the median
@@ -265,7 +281,7 @@ def extract_profile(
         order=config.interpolation_order,
         source=source,
     )
-    mean, se = robust_row_average(crop.rgb, config.average, config.trim_fraction)
+    mean, se = robust_row_average(crop.rgb, config.average, config.trim_fraction, config.clip_sigmas)
     u_mm = crop.u_px * pixel_pitch_um / 1000.0
     edges = grid_edges_mm(config.record_pixels, config.crop_mm[0])
     try:
