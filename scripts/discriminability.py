@@ -30,7 +30,8 @@ REPO = Path(__file__).resolve().parents[1]
 def main() -> int:
     from stepedge.config import load_config
     from stepedge.dictionary import open_dictionary
-    from stepedge.fit import FitConfig, assess_flatness, prepare_dictionary
+    from stepedge.fit import assess_flatness
+    from stepedge.pipeline import fit_inputs
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dictionary", default=str(REPO / "results" / "dictionary" / "dictionary.zarr"))
@@ -49,12 +50,8 @@ def main() -> int:
               "assumes the fast renderer's paths_per_set", file=sys.stderr)
         return 2
     d = open_dictionary(args.dictionary)
-    fc = FitConfig.from_mapping(config.raw["fit"])
     scale = np.sqrt(config.render.paths_per_set / args.paper_paths_per_set)
-    prepared = prepare_dictionary(d.records, t_mm=d.t_mm, g=d.g, mu_per_mm=d.mu_per_mm, alpha=d.alpha,
-                                  channel=d.channels, x_mm=d.x_mm, stderr=d.stderr * scale,
-                                  wavelet=fc.wavelet, wavelet_level=fc.wavelet_level,
-                                  threshold_sigmas=fc.threshold_sigmas)
+    fc, prepared = fit_inputs(config, dataclasses.replace(d, stderr=d.stderr * scale))
 
     def on_grid(axis: np.ndarray, value: float, what: str) -> int:
         i = int(np.argmin(np.abs(axis - value)))
@@ -74,7 +71,7 @@ def main() -> int:
                                          on_grid(d.mu_per_mm, float(r["mu_per_mm"]), "mu"),
                                          on_grid(d.alpha, float(r["alpha"]), "alpha")), prepared.grid_shape))
         sigma = prepared.stderr[t_idx, c, best]  # the measurement's noise: the paper's level
-        rep = assess_flatness(prepared, best, c, t_idx, sigma, 1.0, dataclasses.replace(fc))
+        rep = assess_flatness(prepared, best, c, t_idx, sigma, 1.0, fc)
         ratios = {axis: " ".join(f"{v:.2f}" for a, _, _, v in rep.neighbour_ratios if a == axis)
                   for axis in ("mu", "coalbedo")}
         print(f"{r['material']:10s} {r['channel']:3s} {float(r['mu_per_mm']):<6g} {float(r['alpha']):<8g} "

@@ -123,7 +123,7 @@ def test_corrupt_truncated_or_foreign_shards_are_refused_and_removed(tmp_path):
         assemble_store(cfg, paths, store)
     assert "shard-00001.npz" in str(err.value) and "shard-00002.npz" in str(err.value)
     assert not paths[1].exists() and not paths[2].exists() and paths[0].exists()
-    assert not store.exists() and not any(tmp_path.glob(".dictionary.zarr.partial*"))
+    assert not store.exists() and not any(tmp_path.glob(".*.partial-*"))
     other = load_config(tiny_data(spp=64))
     with pytest.raises(DictionaryError, match="another setup"):
         read_shard(paths[0], setup_digest(other), 0, 3, 20)

@@ -141,7 +141,7 @@ def test_killed_assembly_leaves_no_store_the_fit_accepts(tmp_path, reference):
     store = work / STORE
     with pytest.raises(DictionaryError):
         open_dictionary(store)
-    for partial in store.parent.glob(f".{store.name}.partial-*"):  # a temporary store, left by the kill
+    for partial in store.parent.glob(f".{store.stem}.partial-*"):  # a temporary store, left by the kill
         with pytest.raises(DictionaryError):
             open_dictionary(partial)
     ok(snakemake(work, "--unlock", "--configfile", CONFIG))

@@ -94,6 +94,22 @@ def test_atomic_output_leaves_nothing_on_failure(tmp_path):
     assert target.read_text() == "done" and list(tmp_path.iterdir()) == [target]
 
 
+def test_atomic_output_replaces_a_directory_whole(tmp_path):
+    out = tmp_path / "qa"
+    out.mkdir()
+    (out / "old.png").write_text("old")
+    with pytest.raises(RuntimeError):
+        with atomic_output(out) as tmp:
+            tmp.mkdir()
+            (tmp / "new.png").write_text("new")
+            raise RuntimeError("interrupted")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["qa"] and [p.name for p in out.iterdir()] == ["old.png"]
+    with atomic_output(out) as tmp:
+        tmp.mkdir()
+        (tmp / "new.png").write_text("new")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["qa"] and [p.name for p in out.iterdir()] == ["new.png"]
+
+
 def test_user_given_profiles_go_through_the_same_stage(tmp_path):
     from stepedge.pipeline import extract_material_stage
 

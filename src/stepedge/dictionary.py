@@ -22,7 +22,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import shutil
 import zipfile
 from dataclasses import dataclass
 from importlib import metadata
@@ -242,10 +241,7 @@ def assemble_store(config: Config, shard_paths: Sequence[str | Path], store_path
         flat_stderr[start:stop] = data["stderr"]
         flat_nan[start:stop] = data["nan_samples"]
 
-    tmp = store_path.with_name(f".{store_path.name}.partial-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    try:
+    with atomic_output(store_path) as tmp:
         root = zarr.open_group(str(tmp), mode="w", zarr_format=3)
         chunks = (1, 1, shape[2], shape[3], 3, n_pix)
         for name, arr in (("records", records), ("stderr", stderr)):
@@ -278,13 +274,7 @@ def assemble_store(config: Config, shard_paths: Sequence[str | Path], store_path
             "provenance": prov,
             "digest": setup_digest(config),
         })
-        root.attrs["complete"] = True
-        if store_path.exists():
-            shutil.rmtree(store_path)
-        os.replace(tmp, store_path)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
+        root.attrs["complete"] = True  # last: a store without it is refused
 
 
 @dataclass(frozen=True)

@@ -16,18 +16,26 @@ __all__ = ["atomic_output", "source_hash"]
 @contextlib.contextmanager
 def atomic_output(path: str | Path) -> Iterator[Path]:
     """Yield a temporary sibling path (same suffix); rename it onto ``path`` only if the block succeeds,
-    so an interrupted or failing writer leaves nothing behind."""
+    so an interrupted or failing writer leaves nothing behind. The block may write a file or build a
+    directory there; a directory replaces the previous one at ``path`` whole."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.partial-{os.getpid()}{path.suffix}")
+    _remove(tmp)  # left by an earlier process of the same pid
     try:
         yield tmp
+        if tmp.is_dir() and path.is_dir():
+            shutil.rmtree(path)
         os.replace(tmp, path)
     finally:
-        if tmp.is_dir():
-            shutil.rmtree(tmp)
-        elif tmp.exists():
-            tmp.unlink()
+        _remove(tmp)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+    elif path.exists():
+        path.unlink()
 
 
 def source_hash(*modules: str) -> str:

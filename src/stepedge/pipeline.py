@@ -11,8 +11,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import os
-import shutil
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -25,6 +23,7 @@ __all__ = [
     "reflector_albedos_from_calibration",
     "calibrate_stage",
     "extract_material_stage",
+    "fit_inputs",
     "fit_global_stage",
     "fit_material_stage",
     "tables_stage",
@@ -105,12 +104,8 @@ def extract_material_stage(config_data: Mapping[str, Any], material: str, calibr
     pconf = ProfileConfig.from_mapping({**config.raw["profile"], "crop_mm": [rec.width_mm, rec.height_mm],
                                         "record_pixels": rec.pixels})
     combined: list[CombinedProfile] = []
-    qa_dir = Path(qa_dir)
-    qa_tmp = qa_dir.with_name(f".{qa_dir.name}.partial-{os.getpid()}")
-    if qa_tmp.exists():
-        shutil.rmtree(qa_tmp)
-    qa_tmp.mkdir(parents=True)
-    try:
+    with atomic_output(qa_dir) as qa_tmp:  # the QA plots and the profiles appear together or not at all
+        qa_tmp.mkdir()
         if config.sample_input == "profiles":
             sheet, user_profiles = load_profile_sheet(config.samples_path, config.materials)
             by_row = dict(zip(sheet.rows, user_profiles))
@@ -143,12 +138,6 @@ def extract_material_stage(config_data: Mapping[str, Any], material: str, calibr
             raise ValueError(f"{material}: extracted profile holds non-finite values")
         with atomic_output(profiles_csv) as tmp:
             frame.to_csv(tmp, index=False, float_format="%.7g")
-            if qa_dir.exists():
-                shutil.rmtree(qa_dir)
-            os.replace(qa_tmp, qa_dir)
-    finally:
-        if qa_tmp.exists():
-            shutil.rmtree(qa_tmp)
 
 
 def _profile_from_grid(rgb: Any, x_mm: Sequence[float], source: str) -> Any:
@@ -173,7 +162,8 @@ def _checked_dictionary(config_data: Mapping[str, Any], store: str | Path, calib
     return config, open_dictionary(store, expected_digest=setup_digest(config))
 
 
-def _prepared(config: Config, d: Any):
+def fit_inputs(config: Config, d: Any):
+    """(FitConfig, PreparedDictionary) of a config's fit section over an open dictionary."""
     from stepedge.fit import FitConfig, prepare_dictionary
 
     fc = FitConfig.from_mapping(config.raw["fit"])
@@ -208,7 +198,7 @@ def fit_global_stage(config_data: Mapping[str, Any], store: str | Path, calibrat
     from stepedge.plots import figure_gamma_curve, save_figure
 
     config, d = _checked_dictionary(config_data, store, calibration_json)
-    fc, prepared = _prepared(config, d)
+    fc, prepared = fit_inputs(config, d)
     result = fit_measurements(prepared, _measurements(materials, profile_csvs), fc)
     with atomic_output(measurement_json) as tmp:
         write_results_json(result, tmp)
@@ -226,7 +216,7 @@ def fit_material_stage(config_data: Mapping[str, Any], store: str | Path, calibr
     from stepedge.similarity import distance_maps, similarity_deviation
 
     config, d = _checked_dictionary(config_data, store, calibration_json)
-    fc, prepared = _prepared(config, d)
+    fc, prepared = fit_inputs(config, d)
     glob = read_results_json(measurement_json)
     fixed = dataclasses.replace(fc, gamma_mode="fixed", gamma_value=glob.gamma,
                                 g_mode="fixed" if fc.g_mode != "free" else "free", g_value=glob.g_selected)
