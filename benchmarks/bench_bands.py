@@ -2,16 +2,18 @@
 
 The fast renderer (:mod:`stepedge.fastpath`) traces one path set per (t, g, mu) and forms every band's
 records from it: a band's reflector albedos enter only when the paths are accumulated
-(:func:`stepedge.fastpath.accumulate`). So a band adds one accumulation over the same paths, not a
-trace. This script renders path sets of the demo configuration (``config/config.yaml``: the paper's
-alpha axis of 41 albedos, 49,152 paths in 16 passes per set) at a spread of (t, mu), g = 0.4, twice
+(:func:`stepedge.fastpath.accumulate`), which groups the terms by pixel column and exponents once and
+then only weighs the groups per band. So a band adds a weighing of the same groups, neither a trace
+nor a pass over the paths. This script renders path sets of a configuration (default the demo's,
+``config/config.yaml``: the paper's alpha axis of 41 albedos, 49,152 paths in 16 passes per set;
+``--config config/paper.yaml`` for the paper's dictionary) at a spread of (t, mu), g = 0.4, twice
 each, interleaved: once with the config's three R, G, B bands and once with eight bands (albedos
 spread over the RGB ones). Both renderers trace the same paths (the same seeds); printed: the time
 per set of each, the share of it spent accumulating, and the ratio 8-band / RGB, which is the ratio of
 the two dictionaries' render time (a dictionary is its sets). The RGB records of the 8-band renderer's
 first three bands (given the RGB albedos) are checked to be the RGB renderer's, byte for byte.
 
-    .venv/bin/python benchmarks/bench_bands.py [--sets 6] [--repeats 2] [--threads 2]
+    .venv/bin/python benchmarks/bench_bands.py [--sets 6] [--repeats 2] [--threads 2] [--config PATH]
 """
 
 from __future__ import annotations
@@ -42,11 +44,12 @@ def eight_band_albedos(white: tuple[float, ...], black: tuple[float, ...]) -> tu
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sets", type=int, default=6, help="path sets timed (t, mu spread over the demo grid)")
+    ap.add_argument("--sets", type=int, default=6, help="path sets timed (t, mu spread over the grid)")
     ap.add_argument("--repeats", type=int, default=2, help="times each set is rendered by each renderer")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--config", type=Path, default=DEMO, help="configuration whose grid and render settings are timed")
     args = ap.parse_args()
-    data = yaml.safe_load(DEMO.read_text())
+    data = yaml.safe_load(args.config.read_text())
     data.update({"samples": None, "calibration_sheet": None})
     data["setup"] = dict(data.get("setup") or {})
     data["setup"]["reflector"] = dict(data["setup"].get("reflector") or {}, albedo_source="config")
@@ -64,7 +67,7 @@ def main() -> None:
     mus = np.asarray(rgb.grid.mu_per_mm)[np.unique(np.round(np.linspace(0, len(rgb.grid.mu_per_mm) - 1, args.sets // 2
                                                                           or 1)).astype(int))]
     sets = [(t, float(mu)) for t in (0.5, 1.0) for mu in mus][:args.sets]
-    print(f"demo config: {len(rgb.grid.alpha)} albedos, {r.paths_per_set} paths per set in {r.passes} passes, "
+    print(f"{args.config.name}: {len(rgb.grid.alpha)} albedos, {r.paths_per_set} paths per set in {r.passes} passes, "
           f"{r.variant}, {args.threads} threads; {len(sets)} sets (t, mu) at g {g:g}, {args.repeats} repeats each")
     # warm-up: compile (or load) the trace kernel of both renderers
     for rend in renderers.values():

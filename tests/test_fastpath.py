@@ -48,6 +48,42 @@ def test_accumulation_is_the_exact_pixel_integral_of_the_step_function():
     np.testing.assert_allclose(got, want, rtol=2e-3, atol=1e-4)
 
 
+def _exact(ps: PathSet, alphas, black, white, pixels, width):
+    """Each pixel's exact integral, path by path: the step function's pieces between breakpoints."""
+    h = width / pixels
+    out = np.zeros((len(alphas), len(black), pixels))
+    for j in np.flatnonzero(ps.weight):
+        d = np.sort(ps.hit_x[ps.hit_path == j])
+        for p in range(pixels):
+            lo, hi = -0.5 * width + p * h, -0.5 * width + (p + 1) * h
+            cuts = np.concatenate([[lo], np.clip(-d[::-1], lo, hi), [hi]])  # breakpoints in s, ascending
+            for a, b_ in zip(cuts[:-1], cuts[1:]):
+                if b_ > a:
+                    m = int((0.5 * (a + b_) + d < 0).sum())
+                    for c in range(len(black)):
+                        val = black[c] ** m * white[c] ** (d.size - m) * (b_ - a) / h
+                        out[:, c, p] += ps.weight[j] * np.asarray(alphas) ** ps.k[j] * val
+    return out / ps.n_paths
+
+
+def test_accumulation_of_many_bands_equals_the_exact_integral_to_rounding():
+    """Grouping terms by column and exponents changes nothing but rounding: paths with up to 9 hits,
+    some left of or beyond the record, five bands, against the piecewise-exact integral."""
+    rng = np.random.default_rng(8)
+    n = 60
+    hits = rng.integers(0, 10, n)
+    hit_path = np.repeat(np.arange(n), hits)
+    hit_x = np.concatenate([np.sort(rng.normal(0, 2.5, m)) for m in hits])
+    weight = rng.uniform(0, 2, n) * (rng.uniform(size=n) < 0.9)
+    ps = PathSet(weight=weight, k=rng.integers(0, 40, n), hit_path=hit_path, hit_x=hit_x, n_paths=n + 3,
+                 nan_paths=3)
+    alphas = (0.2, 0.7, 0.95, 1.0)
+    black, white = (0.02, 0.05, 0.3, 0.0, 0.6), (0.97, 0.9, 0.8, 1.0, 0.6)
+    got = accumulate(ps, alphas, black, white, 10, 6.0)
+    assert got.shape == (4, 5, 10) and got.flags.c_contiguous
+    np.testing.assert_allclose(got, _exact(ps, alphas, black, white, 10, 6.0), rtol=1e-12, atol=1e-15)
+
+
 def test_glossy_reflector_and_rough_sample_are_accepted():
     data = tiny_data(integrator="fast", paths_per_set=1024, passes=4)
     data["setup"]["reflector"].update(roughness=0.15)

@@ -14,7 +14,9 @@ Two properties of the virtual setup make this exact (no approximation beyond Mon
   start is uniform within a pixel) is formed exactly from the breakpoints with a difference array
   and a cumulative sum; every path thereby contributes to every pixel. The calibrated black and
   white albedos of each channel (each band of ``bands``) enter only here, so one path set serves
-  every band: N bands cost N passes of this accumulation over the same paths, not N traces.
+  every band. A band's factor depends only on a term's exponents of b and w, so the terms are grouped
+  by (pixel column, exponents) and summed over alpha once for all bands; a band then only weighs the
+  groups (:func:`accumulate`): N bands cost one trace and one grouping, plus N small weighings.
 
 What is traced (:class:`FastTracer`, pure Dr.Jit/Mitsuba array code, one lane per path; LLVM and
 CUDA variants): an orthographic camera ray straight down at x = 0 into the layer stack of
@@ -65,6 +67,7 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
+from scipy import sparse
 
 from stepedge.config import RenderSettings, Setup
 from stepedge.mc_error import coefficient_cov
@@ -301,7 +304,15 @@ def accumulate(ps: PathSet, alphas: Sequence[float], black_rgb: Sequence[float],
     s gives W alpha**k b**m(s) w**(n - m(s)), m(s) = #{i: s + d_i < 0}. With the offsets sorted
     descending, the r-th breakpoint in s is e_r = -d_(r) and crossing it changes the value by
     delta_r = b**(n-r) w**(r-1) (w - b); below every breakpoint the value is b**n. A breakpoint in
-    pixel q at fraction f adds delta (1 - f) to pixel q and delta to every pixel right of it.
+    pixel q at fraction f adds delta (1 - f) to pixel q and delta to every pixel right of it
+    (a difference array: column q + 1 of the cumulated part, column q of the direct part).
+
+    Every term is thus W alpha**k times a band factor that depends only on the exponent pair
+    (n - r, r - 1) (or on n for the base term b**n), placed in one column. Terms with the same column
+    and exponent pair are one group; the alpha dependence is summed per group once for all bands
+    (``G = S @ alpha**k``, S the groups' weights per k), and each band only weighs the groups by its
+    factor (``M @ G``, one sparse row per band and column). A band costs (groups x alphas)
+    multiply-adds, not a pass over (k values x pixels x alphas): bands come almost free.
     """
     alphas = np.asarray(alphas, np.float64)
     b = np.asarray(black_rgb, np.float64)
@@ -309,59 +320,56 @@ def accumulate(ps: PathSet, alphas: Sequence[float], black_rgb: Sequence[float],
     if b.ndim != 1 or b.shape != wc.shape or b.size == 0:
         raise ValueError(f"one black and one white albedo per band: got {b.size} black and {wc.size} white")
     n_ch = b.size
-    n_paths = ps.n_paths
     live = np.flatnonzero(ps.weight != 0.0)
-    out = np.zeros((alphas.size, n_ch, pixels))
-    if n_paths == 0 or live.size == 0:
-        return out
+    if ps.n_paths == 0 or live.size == 0:
+        return np.zeros((alphas.size, n_ch, pixels))
     h = width_mm / pixels
-    x0 = -0.5 * width_mm
     n_hits = np.bincount(ps.hit_path, minlength=ps.weight.size)
-    # ranks: hits are sorted by path, then offset ascending; rank r counts from the largest offset
-    starts = np.cumsum(n_hits) - n_hits
-    pos = np.arange(ps.hit_path.size) - starts[ps.hit_path]
+    # hits are sorted by path, then offset ascending: the hit at position pos of its path's n has
+    # rank r = n - pos counted from the largest offset, so its exponents are (n - r, r - 1) = (pos, n - 1 - pos)
+    pos = np.arange(ps.hit_path.size) - (np.cumsum(n_hits) - n_hits)[ps.hit_path]
     n_of_hit = n_hits[ps.hit_path]
-    r = n_of_hit - pos  # 1 for the largest offset
-    e = -ps.hit_x
-    # k compressed to the values present
-    k_live = ps.k[live]
-    k_vals, k_inv_live = np.unique(k_live, return_inverse=True)
-    k_index = np.full(ps.weight.size, -1, np.int64)
-    k_index[live] = k_inv_live
-    nk = k_vals.size
-    nb = pixels + 1
-    # the base term of every live path (all hits on black), at bucket 0 of the C array
-    w_live = ps.weight[live]
-    n_live = n_hits[live]
-    c_arr = np.zeros((n_ch, nk * nb))
-    a_arr = np.zeros((n_ch, nk * nb))
-    base_idx = k_inv_live * nb
-    wh = ps.weight[ps.hit_path]
-    u = (e - x0) / h
+    u = (-ps.hit_x + 0.5 * width_mm) / h
     q = np.floor(u)
     f = u - q
     q = q.astype(np.int64)
-    kh = k_index[ps.hit_path]
-    inside = (q >= 0) & (q < pixels) & (kh >= 0)
-    left = (q < 0) & (kh >= 0)
-    keep = inside | left
-    cbucket = np.where(left, 0, q + 1)
-    cidx = kh * nb + cbucket
-    aidx = kh * nb + q
-    for c in range(n_ch):
-        with np.errstate(under="ignore"):
-            base = w_live * np.power(b[c], n_live)
-            delta = wh * np.power(b[c], n_of_hit - r) * np.power(wc[c], r - 1) * (wc[c] - b[c])
-        c_arr[c] = np.bincount(base_idx, weights=base, minlength=nk * nb)
-        c_arr[c] += np.bincount(cidx[keep], weights=delta[keep], minlength=nk * nb)
-        a_arr[c] = np.bincount(aidx[inside], weights=(delta * (1.0 - f))[inside], minlength=nk * nb)
-    c_arr = c_arr.reshape(n_ch, nk, nb)
-    a_arr = a_arr.reshape(n_ch, nk, nb)
-    v = np.cumsum(c_arr, axis=2)[:, :, :pixels] + a_arr[:, :, :pixels]  # (channel, nk, pixels)
+    wh = ps.weight[ps.hit_path]
+    inside = (q >= 0) & (q < pixels) & (wh != 0.0)
+    keep = inside | ((q < 0) & (wh != 0.0))  # a breakpoint left of the record raises every pixel
+    n_live = n_hits[live]
+    # factor ids: n for a base term b**n, ne + i * ne + j for a hit's exponent pair (i, j)
+    ne = int(max(n_of_hit.max(initial=0), n_live.max(initial=0))) + 1
+    hit_id = ne + pos * ne + (n_of_hit - 1 - pos)
+    nb = pixels + 1  # columns: 0..pixels the cumulated part (0: base and left hits), then pixels direct ones
+    factor_id = np.concatenate([n_live, hit_id[keep], hit_id[inside]])
+    column = np.concatenate([np.zeros(live.size, np.int64), np.maximum(q + 1, 0)[keep], nb + q[inside]])
+    weight = np.concatenate([ps.weight[live], wh[keep], (wh * (1.0 - f))[inside]])
+    k_hit = ps.k[ps.hit_path]
+    k_vals, k_inv = np.unique(np.concatenate([ps.k[live], k_hit[keep], k_hit[inside]]), return_inverse=True)
+    n_ids = ne * (ne + 1)
+    group_key, group_inv = np.unique(column * n_ids + factor_id, return_inverse=True)  # sorted by column
     with np.errstate(under="ignore"):
-        powers = np.power(alphas[:, None], k_vals[None, :].astype(np.float64))  # (n_alpha, nk)
-    out = np.einsum("ak,ckp->acp", powers, v, optimize=True)
-    return out / n_paths
+        powers = np.power(alphas[None, :], k_vals[:, None].astype(np.float64))  # (k values, alphas)
+    s_mat = sparse.csr_array((weight, (group_inv, k_inv)), shape=(group_key.size, k_vals.size))
+    grouped = s_mat @ powers  # (groups, alphas)
+    g_col = group_key // n_ids
+    g_id = group_key % n_ids
+    base = g_id < ne
+    g_i = np.where(base, g_id, (g_id - ne) // ne)
+    g_j = np.where(base, 0, (g_id - ne) % ne)
+    expo = np.arange(ne, dtype=np.float64)
+    with np.errstate(under="ignore"):
+        pb = np.power(b[:, None], expo[None, :])
+        pw = np.power(wc[:, None], expo[None, :])
+        factor = np.where(base[None, :], pb[:, g_i], pb[:, g_i] * pw[:, g_j] * (wc - b)[:, None])  # (bands, groups)
+    n_col = nb + pixels
+    per_col = np.bincount(g_col, minlength=n_col)
+    indptr = np.concatenate([[0], np.cumsum(np.tile(per_col, n_ch))])
+    m_mat = sparse.csr_array((factor.ravel(), np.tile(np.arange(group_key.size), n_ch), indptr),
+                             shape=(n_ch * n_col, group_key.size))
+    cols = (m_mat @ grouped).reshape(n_ch, n_col, alphas.size)
+    v = np.cumsum(cols[:, :nb], axis=1)[:, :pixels] + cols[:, nb:]  # (band, pixel, alpha)
+    return np.ascontiguousarray(v.transpose(2, 0, 1)) / ps.n_paths
 
 
 class FastRenderer:

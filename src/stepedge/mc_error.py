@@ -37,7 +37,8 @@ def coefficient_cov(pass_means: np.ndarray) -> np.ndarray:
     ``[1, s]``: ``(..., 3)`` = ``[var c0, cov(c0, c1), var c1]``.
 
     Per pass, the deviation ``d`` from the mean is projected: ``c0 = mean(d)``,
-    ``c1 = <d, s> / <s, s>`` (``s`` is orthogonal to the constant, so the two decouple); the sample
+    ``c1 = <d - c0, s> / <s, s>`` (``s`` is orthogonal to the constant, so the two decouple; removing
+    ``c0`` first keeps the rounding of ``sum(s)`` out of ``c1``); the sample
     covariance of the coefficients over the passes (ddof 1) divided by the number of passes is the
     covariance of the mean's coefficients.
     """
@@ -48,8 +49,10 @@ def coefficient_cov(pass_means: np.ndarray) -> np.ndarray:
     ss = (s * s).sum(axis=-1)
     d = m - mean
     c0 = d.mean(axis=-1)
+    # c1 is projected from d less its mean: sum(s) is zero only up to rounding, and for a nearly flat
+    # record (contrast far below the pass-to-pass offsets c0) c0 * sum(s) would otherwise outweigh <d, s>
     with np.errstate(divide="ignore", invalid="ignore"):
-        c1 = np.where(ss > 0, (d * s).sum(axis=-1) / np.where(ss > 0, ss, 1.0), 0.0)
+        c1 = np.where(ss > 0, ((d - c0[..., None]) * s).sum(axis=-1) / np.where(ss > 0, ss, 1.0), 0.0)
     var0 = (c0 * c0).sum(axis=0) / (n - 1) / n
     cov01 = (c0 * c1).sum(axis=0) / (n - 1) / n
     var1 = (c1 * c1).sum(axis=0) / (n - 1) / n
