@@ -10,4 +10,5 @@ run_logged(snakemake, lambda: tables_stage(  # noqa: F821
     snakemake.output.runner_up, snakemake.output.media_json, snakemake.output.media_xml,  # noqa: F821
     snakemake.output.media_pbrt, store=snakemake.input.store,  # noqa: F821
     provenance_config=snakemake.params.provenance_config,  # noqa: F821
+    media_spectral_xml=snakemake.output.get("media_spectral_xml"),  # noqa: F821
     inputs={role: snakemake.input[role] for role in PROVENANCE_ROLES if role in snakemake.input.keys()}))  # noqa: F821

@@ -6,7 +6,9 @@ from __future__ import annotations
 import copy
 import dataclasses
 import xml.etree.ElementTree as ET
+from xml.sax.saxutils import quoteattr
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -202,6 +204,161 @@ def test_spectral_export_loads_in_scalar_spectral(four_band_result, tmp_path):
                 np.testing.assert_allclose(al[i], fits[band].alpha, rtol=1e-6)
             np.testing.assert_allclose([st[0], st[-1]], [10.0 * fits["b450"].mu_per_mm, 10.0 * fits["b600"].mu_per_mm],
                                        rtol=1e-6)
+
+
+
+def test_spectral_xml_file_loads_and_evaluates_in_scalar_spectral(four_band_result, tmp_path):
+    """``media_spectral.xml`` (:func:`write_mitsuba_spectral_xml`) loads whole in Mitsuba 3's
+    scalar_spectral variant (``mi.load_file``, and ``<include>``d by a scene whose shapes reference its
+    media by id), and each of its media, evaluated by Mitsuba at the bands'
+    wavelengths (``get_scattering_coefficients`` of a MediumInteraction with those ``wavelengths``), has
+    the extinction per scene unit (10 mm) and the albedo measured in each band, linear in between."""
+    mi = pytest.importorskip("mitsuba")
+    import drjit as dr
+
+    from stepedge.scene import select_variant
+
+    if select_variant("scalar_spectral") != "scalar_spectral":
+        pytest.skip("Mitsuba's scalar_spectral variant is not available")
+    wl = {"b450": 450.0, "b500": 500.0, "b550": 550.0, "b600": 600.0}
+    alphas = dict(zip(wl, (0.3, 0.5, 0.8, 0.95)))  # the fixture's albedos are equal across bands
+    result = replace(four_band_result, constrained=tuple(
+        replace(f, medium=replace(f.medium, alpha=alphas[f.channel])) for f in four_band_result.constrained))
+    path = tmp_path / "media_spectral.xml"
+    media_io.write_mitsuba_spectral_xml(result, path, wl, scene_unit_mm=10.0)
+    text = path.read_text()
+    assert "scene unit = 10 mm" in text and "spectral variant" in text and "b550 550 nm" in text
+    assert mi.load_file(str(path)) is not None
+    root = ET.fromstring(text)
+    assert [e.get("id") for e in root.findall("medium")] == ["Cyan", "PureWhite"]
+
+    def coefficients(medium, wavelengths_nm):
+        mei = dr.zeros(mi.MediumInteraction3f)
+        mei.wavelengths = mi.Spectrum(wavelengths_nm)
+        sigma_s, _, sigma_t = medium.get_scattering_coefficients(mei, True)
+        return np.array(sigma_t, dtype=float), np.array(sigma_s, dtype=float) / np.array(sigma_t, dtype=float)
+
+    scene = mi.load_string('<scene version="3.0.0"><include filename=' + quoteattr(str(path)) + "/>" + "".join(
+        f'<shape type="cube" id="in_{m}"><bsdf type="null"/><ref id="{m}" name="interior"/></shape>' for m in ("Cyan", "PureWhite"))
+        + "</scene>")  # a scene that includes the file and references its media by id
+    shapes = {shape.id(): shape for shape in scene.shapes()}  # (Mitsuba does not keep their order)
+    for material in ("Cyan", "PureWhite"):
+        medium = shapes[f"in_{material}"].interior_medium()
+        fits = {f.channel: f.medium for f in result.constrained if f.material == material}
+        sigma_t, albedo = coefficients(medium, list(wl.values()))
+        np.testing.assert_allclose(sigma_t, [10.0 * fits[b].mu_per_mm for b in wl], rtol=1e-6)
+        np.testing.assert_allclose(albedo, [fits[b].alpha for b in wl], rtol=1e-6)
+        mid_t, mid_a = coefficients(medium, [475.0, 525.0, 400.0, 700.0])  # halfway; beyond the first and last band
+        np.testing.assert_allclose(mid_t, [5.0 * (fits["b450"].mu_per_mm + fits["b500"].mu_per_mm),
+                                           5.0 * (fits["b500"].mu_per_mm + fits["b550"].mu_per_mm),
+                                           10.0 * fits["b450"].mu_per_mm, 10.0 * fits["b600"].mu_per_mm], rtol=1e-6)
+        # the albedo is interpolated on its own (not sigma_s): halfway between the bands' albedos
+        np.testing.assert_allclose(mid_a, [0.4, 0.65, 0.3, 0.95], rtol=1e-6)
+    with pytest.raises(ValueError, match=r"bands: \['b600'\] have no wavelength_nm"):
+        media_io.write_mitsuba_spectral_xml(result, tmp_path / "x.xml", {**wl, "b600": None})
+
+
+def test_pbrt_spectra_round_trip(four_band_result, tmp_path):
+    """With every band's wavelength the pbrt-v4 file gives each material one medium with inline
+    ``"spectrum"`` sigma_a and sigma_s, wavelength-value pairs at the bands' centres (per scene unit),
+    held out to 360 and 830 nm; the grey per-band media stay; the reader reads the pairs back."""
+    wl = {"b450": 450.0, "b500": 500.0, "b550": 550.0, "b600": 600.0}
+    alphas = dict(zip(wl, (0.3, 0.5, 0.8, 0.95)))
+    result = replace(four_band_result, constrained=tuple(
+        replace(f, medium=replace(f.medium, alpha=alphas[f.channel])) for f in four_band_result.constrained))
+    path = tmp_path / "media.pbrt"
+    pbrt_media.write_pbrt_media(result, path, scene_unit_mm=10.0, wavelengths_nm=wl)
+    text = path.read_text()
+    assert '"spectrum sigma_a" [ 360.0 ' in text and "held out to 360 and 830 nm" in text and "b600 600 nm" in text
+    back = pbrt_media.read_pbrt_media(path)
+    assert set(back) == {"Cyan", "PureWhite"} | {f"{m}_{b}" for m in ("Cyan", "PureWhite") for b in wl}
+    for mat in ("Cyan", "PureWhite"):
+        fits = {f.channel: f.medium for f in result.constrained if f.material == mat}
+        m = back[mat]
+        assert m["type"] == "homogeneous" and m["scale"] == 1.0 and m["g"] == fits["b450"].g
+        assert "rgb" not in text.split(f'MakeNamedMedium "{mat}"')[1].split("MakeNamedMedium")[0]
+        for key, per_mm in (("sigma_a", lambda f: f.mu_per_mm * (1 - f.alpha)), ("sigma_s", lambda f: f.mu_per_mm * f.alpha)):
+            pairs = np.reshape(m[key], (-1, 2))
+            want = [10.0 * per_mm(fits[b]) for b in wl]
+            np.testing.assert_array_equal(pairs[:, 0], [360.0, 450.0, 500.0, 550.0, 600.0, 830.0])
+            np.testing.assert_allclose(pairs[:, 1], [want[0], *want, want[-1]], rtol=1e-12)
+        np.testing.assert_allclose(back[f"{mat}_b550"]["sigma_s"], [10.0 * fits["b550"].mu_per_mm * 0.8] * 3, rtol=1e-12)
+    # without every wavelength: grey media only, as before
+    pbrt_media.write_pbrt_media(result, path, wavelengths_nm={**wl, "b600": None})
+    assert set(pbrt_media.read_pbrt_media(path)) == {f"{m}_{b}" for m in ("Cyan", "PureWhite") for b in wl}
+    with pytest.raises(ValueError, match=r"bands: two bands share a wavelength_nm"):
+        pbrt_media.write_pbrt_media(result, path, wavelengths_nm={**wl, "b600": 550.0})
+
+
+def test_pbrt_spectra_of_three_bands_replace_the_rgb(tmp_path):
+    """R, G, B with wavelengths: each material's pbrt medium is spectral (pbrt would read rgb as sRGB)."""
+    import test_formats
+
+    rgb = test_formats.result.__wrapped__()
+    wl = {"R": 600.0, "G": 540.0, "B": 460.0}
+    pbrt_media.write_pbrt_media(rgb, tmp_path / "m.pbrt", wavelengths_nm=wl)
+    back = pbrt_media.read_pbrt_media(tmp_path / "m.pbrt")
+    assert set(back) == {"Cyan", "PureWhite"}
+    fits = {f.channel: f.medium for f in rgb.constrained if f.material == "Cyan"}
+    pairs = np.reshape(back["Cyan"]["sigma_s"], (-1, 2))
+    np.testing.assert_array_equal(pairs[:, 0], [360.0, 460.0, 540.0, 600.0, 830.0])  # in increasing wavelength
+    np.testing.assert_allclose(pairs[1:4, 1], [fits[c].mu_per_mm * fits[c].alpha for c in "BGR"], rtol=1e-12)
+
+
+def test_the_tables_rule_writes_the_spectral_xml_only_with_every_wavelength():
+    from stepedge.workflow import make_plan
+
+    assert make_plan(FOUR).spectral_outputs == {"media_spectral_xml": "results/mitsuba/media_spectral.xml"}
+    no_wl = {**FOUR, "bands": ["b450", *BANDS[1:]]}
+    assert make_plan(no_wl).spectral_outputs == {}
+    assert make_plan({"samples": None, "calibration_sheet": None}).spectral_outputs == {}
+
+
+
+@pytest.mark.slow
+def test_the_workflow_writes_the_spectral_exports(tmp_path):
+    """The tiny profile workflow with the camera's R, G, B given centre wavelengths (scene unit 10 mm):
+    the tables rule writes ``media_spectral.xml``, which loads in scalar_spectral with Table 1's
+    extinction and albedo at each band's wavelength, ``spectral_media`` in media.json and pbrt-v4 spectra."""
+    mi = pytest.importorskip("mitsuba")
+    import subprocess
+    import sys
+
+    import drjit as dr
+
+    from conftest import profile_workflow
+    from stepedge.formats.results_json import read_results_json
+    from stepedge.scene import select_variant
+
+    wl = {"R": 600.0, "G": 540.0, "B": 460.0}
+    work = profile_workflow(tmp_path / "w", {"bands": [{"name": b, "wavelength_nm": w} for b, w in wl.items()],
+                                             "export": {"scene_unit_mm": 10.0}})
+    res = subprocess.run([str(Path(sys.executable).with_name("snakemake")), "results/table1.csv", "--cores", "2",
+                          "--configfile", "run.yaml"], cwd=work, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
+    result = read_results_json(work / "results" / "table1.json")
+    doc = media_io.read_mitsuba_json(work / "results" / "mitsuba" / "media.json")
+    assert doc["wavelength_nm"] == wl and set(doc["spectral_media"]) == {"Cyan", "Magenta"}
+    pbrt = pbrt_media.read_pbrt_media(work / "results" / "pbrt" / "media.pbrt")
+    if select_variant("scalar_spectral") != "scalar_spectral":
+        pytest.skip("Mitsuba's scalar_spectral variant is not available")
+    xml = work / "results" / "mitsuba" / "media_spectral.xml"
+    assert mi.load_file(str(xml)) is not None
+    for element in ET.parse(xml).getroot().findall("medium"):
+        element.set("version", "3.0.0")
+        medium = mi.load_string(ET.tostring(element, encoding="unicode"))
+        fits = {f.channel: f.medium for f in result.constrained if f.material == element.get("id")}
+        assert set(fits) == set(wl)
+        mei = dr.zeros(mi.MediumInteraction3f)
+        mei.wavelengths = mi.Spectrum([wl["R"], wl["G"], wl["B"], wl["B"]])
+        sigma_s, _, sigma_t = medium.get_scattering_coefficients(mei, True)
+        np.testing.assert_allclose(np.array(sigma_t, dtype=float),
+                                   [10.0 * fits[c].mu_per_mm for c in "RGBB"], rtol=1e-6)
+        np.testing.assert_allclose(np.array(sigma_s, dtype=float),
+                                   [10.0 * fits[c].mu_per_mm * fits[c].alpha for c in "RGBB"], rtol=1e-6)
+        pairs = dict(np.reshape(pbrt[element.get("id")]["sigma_a"], (-1, 2)))
+        np.testing.assert_allclose([pairs[wl[c]] for c in "RGB"],
+                                   [10.0 * fits[c].mu_per_mm * (1 - fits[c].alpha) for c in "RGB"], rtol=1e-12)
 
 
 #: eight bands, their reflector albedos and the band-dependent truth, off the grid below in mu and alpha

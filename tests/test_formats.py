@@ -207,6 +207,10 @@ def test_pbrt_media_round_trip_with_units_and_bands(result, tmp_path):
     ('MakeNamedMedium "a" "string type" [ "homogeneous" ]\nMakeNamedMedium "a" "string type" "homogeneous"',
      "defined twice"),
     ('MakeNamedMedium "a" "string type" [ "homogeneous" ] "float g" [ 0.4', "unclosed"),
+    ('MakeNamedMedium "a" "string type" [ "homogeneous" ] "spectrum sigma_a" [ 400 1 500 ]', "odd number"),
+    ('MakeNamedMedium "a" "string type" [ "homogeneous" ] "spectrum sigma_a" [ 500 1 400 2 ]',
+     "wavelengths must increase, got 500 then 400 nm"),
+    ('MakeNamedMedium "a" "string type" [ "homogeneous" ] "spectrum sigma_a" [ 400 1 "x" 2 ]', "got both"),
 ])
 def test_pbrt_reader_keeps_pbrts_syntax_rules(tmp_path, bad, message):
     from stepedge.formats import pbrt_media

@@ -126,6 +126,14 @@ class Plan:
         return targets
 
     @property
+    def spectral_outputs(self) -> dict[str, str]:
+        """The tables rule's spectral exports: ``media_spectral_xml`` when every band has its
+        ``wavelength_nm``, else none."""
+        if all(b.wavelength_nm is not None for b in self.config.bands):
+            return {"media_spectral_xml": "results/mitsuba/media_spectral.xml"}
+        return {}
+
+    @property
     def provenance_inputs(self) -> dict[str, Any]:
         """Every input file a measurement is made from, by role (:data:`PROVENANCE_ROLES`): the sample
         sheet, its captures (raw input) or profile files, and the calibration sheet and its raw files where

@@ -76,6 +76,7 @@ rule tables:
         fits=expand("results/materials/{material}/fit.json", material=PLAN.materials),
         store="results/dictionary/dictionary.zarr",
     output:
+        **PLAN.spectral_outputs,
         csv=report(
             "results/table1.csv",
             caption="../report/table1.rst",
@@ -101,7 +102,7 @@ rule tables:
         mem_mb=2000,
         runtime=10,
     params:
-        config=PLAN.params("export", "material_codes"),
+        config=PLAN.params("export", "material_codes", "bands"),
         provenance_config=PLAN.config.raw,
         version=code_version("stepedge.pipeline.fit"),
     script:

@@ -1,5 +1,6 @@
 """The fitted materials as Mitsuba 3 media: ``results/mitsuba/media.json`` (``mi.load_dict``-ready
-dicts with their unit) and ``media.xml`` (a ``<scene>`` holding the ``<medium>``s).
+dicts with their unit), ``media.xml`` (a ``<scene>`` holding the ``<medium>``s) and, with every band's
+wavelength, ``media_spectral.xml`` (the spectral media, for a spectral variant only).
 
 Units. The dictionary's ``mu`` is per millimetre. A Mitsuba scene modelled in units of
 ``scene_unit_mm`` millimetres (1 for a scene in mm, 1000 for metres) needs
@@ -13,7 +14,10 @@ JSON document also holds ``spectral_media``: per material one medium whose ``sig
 Mitsuba 3 ``spectrum`` values of ``[wavelength_nm, value]`` pairs, for a spectral variant
 (``scalar_spectral``, ``llvm_ad_spectral``); Mitsuba interpolates linearly between the pairs, and the
 first and last band's values are repeated at :data:`SPECTRAL_RANGE_NM` (the range a spectral variant
-samples), so that a wavelength outside the measured bands gets the nearest band's value, not 0.
+samples), so that a wavelength outside the measured bands gets the nearest band's value, not 0. The
+same spectral media, one ``<medium id="<material>">`` each, are written as XML into a file of their own,
+``media_spectral.xml`` (:func:`write_mitsuba_spectral_xml`): an RGB variant would load a ``spectrum`` of
+wavelength:value pairs too, silently turned into sRGB, so they are kept out of ``media.xml``.
 
 Trust. Every channel's status and intervals travel with the media: the JSON document holds, beside
 each ``mi.load_dict``-ready medium, a ``channels`` list (status, confidence, the intervals of mu,
@@ -25,7 +29,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
@@ -33,11 +37,12 @@ from xml.sax.saxutils import quoteattr
 from stepedge.formats.tables import BANDS_NOTE, Which, bands_note, channels_of, fits_by_material, fits_of
 from stepedge.measurement import MeasurementResult
 
-__all__ = ["SPECTRAL_RANGE_NM", "mitsuba_media", "mitsuba_spectral_media", "channel_trust", "mitsuba_document", "mitsuba_xml", "write_mitsuba_json",
-           "write_mitsuba_xml", "read_mitsuba_json"]
+__all__ = ["SPECTRAL_RANGE_NM", "spectrum_pairs", "mitsuba_media", "mitsuba_spectral_media", "channel_trust", "mitsuba_document", "mitsuba_xml", "write_mitsuba_json",
+           "write_mitsuba_xml", "write_mitsuba_spectral_xml", "read_mitsuba_json", "spectral_wavelengths"]
 
 
-#: The wavelengths (nm) a Mitsuba 3 spectral variant samples (MI_CIE_MIN, MI_CIE_MAX).
+#: The wavelengths (nm) a Mitsuba 3 spectral variant samples (MI_CIE_MIN, MI_CIE_MAX), the same as
+#: pbrt-v4's (Lambda_min, Lambda_max).
 SPECTRAL_RANGE_NM = (360.0, 830.0)
 
 
@@ -75,16 +80,22 @@ def mitsuba_media(result: MeasurementResult, which: Which = "constrained",
     return media
 
 
-def _spectrum(wavelengths_nm: list[float], values: list[float]) -> dict[str, Any]:
-    """A Mitsuba 3 ``spectrum`` of ``[wavelength_nm, value]`` pairs, the end values held out to
-    :data:`SPECTRAL_RANGE_NM`."""
-    pairs = sorted(zip(wavelengths_nm, values))
+def spectrum_pairs(wavelengths_nm: Sequence[float], values: Sequence[float]) -> list[tuple[float, float]]:
+    """``(wavelength_nm, value)`` pairs in increasing wavelength, the first and last value held out to
+    :data:`SPECTRAL_RANGE_NM` (Mitsuba 3's and pbrt-v4's sampled range; both take a piecewise-linear
+    spectrum as linear between its wavelengths, and pbrt-v4 as 0 outside them)."""
+    pairs = sorted((float(w), float(v)) for w, v in zip(wavelengths_nm, values))
     lo, hi = SPECTRAL_RANGE_NM
     if pairs[0][0] > lo:
         pairs.insert(0, (lo, pairs[0][1]))
     if pairs[-1][0] < hi:
         pairs.append((hi, pairs[-1][1]))
-    return {"type": "spectrum", "value": [[float(w), float(v)] for w, v in pairs]}
+    return pairs
+
+
+def _spectrum(wavelengths_nm: list[float], values: list[float]) -> dict[str, Any]:
+    """A Mitsuba 3 ``spectrum`` of ``[wavelength_nm, value]`` pairs (:func:`spectrum_pairs`)."""
+    return {"type": "spectrum", "value": [[w, v] for w, v in spectrum_pairs(wavelengths_nm, values)]}
 
 
 def mitsuba_spectral_media(result: MeasurementResult, wavelengths_nm: Mapping[str, float],
@@ -129,6 +140,16 @@ def channel_trust(result: MeasurementResult, which: Which = "constrained") -> di
     return out
 
 
+def spectral_wavelengths(result: MeasurementResult, wavelengths_nm: Mapping[str, float | None] | None,
+                         which: Which = "constrained") -> dict[str, float] | None:
+    """Every channel's centre wavelength in nm (channel order), or None where a channel has none: the
+    spectral exports are written only then."""
+    channels = channels_of(result, which)
+    if not wavelengths_nm or any(wavelengths_nm.get(c) is None for c in channels):
+        return None
+    return {c: float(wavelengths_nm[c]) for c in channels}  # type: ignore[arg-type]
+
+
 def mitsuba_document(result: MeasurementResult, which: Which = "constrained", scene_unit_mm: float = 1.0,
                      wavelengths_nm: Mapping[str, float | None] | None = None) -> dict[str, Any]:
     """Media plus their unit, bands and trust: ``{"scene_unit_mm", "sigma_t_unit", "bands", "gamma",
@@ -142,8 +163,8 @@ def mitsuba_document(result: MeasurementResult, which: Which = "constrained", sc
         "media": mitsuba_media(result, which, scene_unit_mm),
         "channels": channel_trust(result, which),
     }
-    if wavelengths_nm and all(wavelengths_nm.get(c) is not None for c in channels_of(result, which)):
-        wl = {c: float(wavelengths_nm[c]) for c in channels_of(result, which)}  # type: ignore[arg-type]
+    wl = spectral_wavelengths(result, wavelengths_nm, which)
+    if wl is not None:
         doc["wavelength_nm"] = wl
         doc["spectral_media"] = mitsuba_spectral_media(result, wl, which, scene_unit_mm)
     return doc
@@ -170,11 +191,20 @@ def mitsuba_xml(media: Mapping[str, Mapping[str, Any]], scene_unit_mm: float = 1
     """Mitsuba 3 XML equivalent of :func:`mitsuba_media` or :func:`mitsuba_spectral_media` (a
     ``<scene>`` holding the ``<medium>``s); with ``trust`` (:func:`channel_trust`) an untrusted channel
     gets a comment above its medium; ``bands`` says what the channels are (default: the camera's R,
-    G, B, :func:`stepedge.formats.tables.bands_note`)."""
+    G, B, :func:`stepedge.formats.tables.bands_note`). Spectral media (``spectrum`` values) get a note
+    saying so in place of the rgb one: their values are at the bands' centre wavelengths in nm."""
+    spectral = any(isinstance(m.get("sigma_t"), Mapping) and m["sigma_t"].get("type") == "spectrum"
+                   for m in media.values())
     out = ['<scene version="3.0.0">',
            f"    <!-- extinction per scene unit = scale * sigma_t; scene unit = {scene_unit_mm:g} mm "
-           f"(scale * sigma_t = mu [1/mm] * {scene_unit_mm:g}) -->",
-           f"    <!-- rgb channels: {bands or BANDS_NOTE} -->"]
+           f"(scale * sigma_t = mu [1/mm] * {scene_unit_mm:g}) -->"]
+    if spectral:
+        out += ["    <!-- spectral media, for a spectral variant (scalar_spectral, llvm_ad_spectral) only: sigma_t and "
+                "albedo are spectrum values, wavelength [nm]:value pairs at the bands' centre wavelengths, linear "
+                f"in between, the end values held out to {SPECTRAL_RANGE_NM[0]:g} and {SPECTRAL_RANGE_NM[1]:g} nm -->",
+                f"    <!-- bands: {bands or BANDS_NOTE} -->"]
+    else:
+        out.append(f"    <!-- rgb channels: {bands or BANDS_NOTE} -->")
     for name, m in media.items():
         mat = max((t for t in (trust or {}) if name == t or name.startswith(f"{t}_")), key=len, default=name)
         for ch in (trust or {}).get(mat, []):
@@ -211,3 +241,21 @@ def write_mitsuba_xml(result: MeasurementResult, path: str | Path, which: Which 
     """Write :func:`mitsuba_xml` for the result's media."""
     Path(path).write_text(mitsuba_xml(mitsuba_media(result, which, scene_unit_mm), scene_unit_mm,
                                       channel_trust(result, which), bands_note(channels_of(result, which))))
+
+
+def write_mitsuba_spectral_xml(result: MeasurementResult, path: str | Path, wavelengths_nm: Mapping[str, float | None],
+                               which: Which = "constrained", scene_unit_mm: float = 1.0) -> None:
+    """Write :func:`mitsuba_xml` for the result's spectral media (:func:`mitsuba_spectral_media`), one
+    ``<medium id="<material>">`` each, for a spectral variant.
+
+    Raises
+    ------
+    ValueError
+        As :func:`mitsuba_spectral_media`: a band without its wavelength (naming the bands), two bands
+        sharing one, or a material whose channels have different g.
+    """
+    media = mitsuba_spectral_media(result, wavelengths_nm, which, scene_unit_mm)  # type: ignore[arg-type]
+    channels = channels_of(result, which)
+    note = (f"{len(channels)} band(s), each value placed at its band's centre wavelength (the band's width is not "
+            "modelled): " + ", ".join(f"{c} {float(wavelengths_nm[c]):g} nm" for c in channels))  # type: ignore[arg-type]
+    Path(path).write_text(mitsuba_xml(media, scene_unit_mm, channel_trust(result, which), note))

@@ -16,20 +16,33 @@ says so, with what to do about it (:data:`stepedge.formats.tables.BANDS_NOTE`). 
 bands (config ``bands``) gives one grey medium per material and band, ``"<material>_<band>"``, its
 three ``rgb`` values equal.
 
+Spectra. With every band's centre wavelength (config ``bands``, ``wavelength_nm``) the medium
+``"<material>"`` takes ``"spectrum sigma_a"`` and ``"spectrum sigma_s"`` instead of ``rgb``: pbrt-v4's
+inline piecewise-linear spectrum, ``[ lambda_nm value lambda_nm value ... ]`` in increasing wavelength
+(``extractSpectrumArray`` in pbrt-v4's ``paramdict.cpp``), one pair per band at its centre wavelength.
+pbrt-v4 takes such a spectrum as 0 outside its first and last wavelength (``PiecewiseLinearSpectrum``,
+unlike a spectrum file), which would make the medium clear there: the first and last band's values are
+held out to 360 and 830 nm, pbrt-v4's ``Lambda_min`` and ``Lambda_max``
+(:func:`stepedge.formats.media.spectrum_pairs`). With other than three bands the grey per-band media
+are written too.
+
 Trust. A material with a channel whose status is not ``ok`` gets a ``# NOT TRUSTED`` comment naming the
 channel, its reasons and its intervals.
 
 :func:`read_pbrt_media` reads the file back with pbrt-v4's own lexical rules (``#`` comments to the end
 of the line, double-quoted strings, ``[ ]`` value lists, a parameter declared as ``"type name"`` with one
-of pbrt-v4's parameter types and the right number of values for it), refusing anything else.
+of pbrt-v4's parameter types and the right number of values for it; a numeric ``spectrum`` as
+wavelength-value pairs in increasing wavelength), refusing anything else.
 """
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
+from stepedge.formats.media import SPECTRAL_RANGE_NM, spectral_wavelengths, spectrum_pairs
 from stepedge.formats.tables import Which, bands_note, channels_of, fits_by_material
 from stepedge.measurement import MeasurementResult
 
@@ -41,24 +54,32 @@ PARAMETER_TYPES = {"integer": 1, "float": 1, "point2": 2, "vector2": 2, "point3"
                    "texture": 1, "point": 3, "vector": 3, "color": 3}
 
 
-def pbrt_media(result: MeasurementResult, which: Which = "constrained",
-               scene_unit_mm: float = 1.0) -> dict[str, dict[str, Any]]:
-    """Per material, the homogeneous medium's parameters: ``sigma_a`` and ``sigma_s`` (per scene unit,
-    channel order) and ``g``.
+def pbrt_media(result: MeasurementResult, which: Which = "constrained", scene_unit_mm: float = 1.0,
+               wavelengths_nm: Mapping[str, float | None] | None = None) -> dict[str, dict[str, Any]]:
+    """Per medium (a material, or a material's band), the homogeneous medium's parameters: ``sigma_a``
+    and ``sigma_s`` (per scene unit, channel order), ``g``, ``channels``, and ``wavelength_nm`` (the
+    channels' centre wavelengths) for a spectral medium, else None. With every channel's wavelength in
+    ``wavelengths_nm`` (band name -> nm) each material's medium is spectral (module docstring).
 
     Raises
     ------
     ValueError
-        A non-positive scene unit, or a material whose channels have different g (pbrt's homogeneous
-        medium takes one HG g): export the constrained fits.
+        A non-positive scene unit, a material whose channels have different g (pbrt's homogeneous
+        medium takes one HG g: export the constrained fits), or two bands sharing a wavelength.
     """
+    wl = spectral_wavelengths(result, wavelengths_nm, which)
+    if wl is not None and len(set(wl.values())) != len(wl):
+        raise ValueError(f"bands: two bands share a wavelength_nm ({sorted(wl.values())}); a spectrum needs distinct ones")
     out = {}
     for mat, fits in fits_by_material(result, which, scene_unit_mm, "pbrt-v4").items():
-        groups = [(mat, fits)] if len(fits) == 3 else [(f"{mat}_{f.channel}", [f] * 3) for f in fits]
+        groups = [(mat, fits)] if len(fits) == 3 or wl is not None else []
+        if len(fits) != 3:
+            groups += [(f"{mat}_{f.channel}", [f] * 3) for f in fits]
         for name, fs in groups:
             out[name] = {"sigma_a": [f.medium.mu_per_mm * (1.0 - f.medium.alpha) * scene_unit_mm for f in fs],
                          "sigma_s": [f.medium.mu_per_mm * f.medium.alpha * scene_unit_mm for f in fs],
                          "g": fs[0].medium.g, "channels": [f.channel for f in fs],
+                         "wavelength_nm": [wl[f.channel] for f in fs] if wl is not None and name == mat else None,
                          "untrusted": list({id(f): f for f in fs if f.status != ("ok",)}.values())}
     return out
 
@@ -73,9 +94,19 @@ def _numbers(values) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
-def pbrt_text(result: MeasurementResult, which: Which = "constrained", scene_unit_mm: float = 1.0) -> str:
+def _coefficient(name: str, m: Mapping[str, Any]) -> str:
+    """``"rgb <name>" [ r g b ]`` or, for a spectral medium, ``"spectrum <name>" [ lambda value ... ]``."""
+    if m["wavelength_nm"] is None:
+        return f'    "rgb {name}" [ {_numbers(m[name])} ]'
+    pairs = spectrum_pairs(m["wavelength_nm"], m[name])
+    return f'    "spectrum {name}" [ {"  ".join(_numbers(pair) for pair in pairs)} ]'
+
+
+def pbrt_text(result: MeasurementResult, which: Which = "constrained", scene_unit_mm: float = 1.0,
+              wavelengths_nm: Mapping[str, float | None] | None = None) -> str:
     """The pbrt-v4 file of :func:`pbrt_media` (module docstring)."""
-    media = pbrt_media(result, which, scene_unit_mm)
+    media = pbrt_media(result, which, scene_unit_mm, wavelengths_nm)
+    wl = spectral_wavelengths(result, wavelengths_nm, which)
     head = [
         "# stepedge: measured homogeneous media (Elek et al. 2021 step-edge method), for pbrt-v4.",
         f"# Units: sigma_a and sigma_s per scene unit (pbrt converts no units), scene unit = {scene_unit_mm:g} mm",
@@ -87,6 +118,12 @@ def pbrt_text(result: MeasurementResult, which: Which = "constrained", scene_uni
         "# Use: Include \"media.pbrt\" after WorldBegin, then MediumInterface \"<material>\" \"\" (inside, outside)",
         "#   on the slab's shape, with an \"interface\" or \"dielectric\" material.",
     ]
+    if wl is not None:
+        head += [
+            "# Spectra: \"<material>\" has \"spectrum\" sigma_a and sigma_s, [ wavelength [nm] value ... ] pairs, one per "
+            "band at its centre wavelength (" + ", ".join(f"{c} {w:g} nm" for c, w in wl.items()) + "; the band's width",
+            f"#   is not modelled), linear in between, the first and last value held out to {SPECTRAL_RANGE_NM[0]:g} and "
+            f"{SPECTRAL_RANGE_NM[1]:g} nm (pbrt-v4 takes an inline spectrum as 0 outside its wavelengths)."]
     body = []
     for name, m in media.items():
         body.append("")
@@ -97,17 +134,17 @@ def pbrt_text(result: MeasurementResult, which: Which = "constrained", scene_uni
                         f"{iv['mu_per_mm'].hi:.4g}] 1/mm, alpha [{iv['alpha'].lo:.6g}, {iv['alpha'].hi:.6g}]")
         body += [f"MakeNamedMedium {_quote(name)}",
                  '    "string type" [ "homogeneous" ]',
-                 f'    "rgb sigma_a" [ {_numbers(m["sigma_a"])} ]',
-                 f'    "rgb sigma_s" [ {_numbers(m["sigma_s"])} ]',
+                 _coefficient("sigma_a", m),
+                 _coefficient("sigma_s", m),
                  '    "float scale" [ 1.0 ]',
                  f'    "float g" [ {float(m["g"])!r} ]']
     return "\n".join(head + body) + "\n"
 
 
 def write_pbrt_media(result: MeasurementResult, path: str | Path, which: Which = "constrained",
-                     scene_unit_mm: float = 1.0) -> None:
+                     scene_unit_mm: float = 1.0, wavelengths_nm: Mapping[str, float | None] | None = None) -> None:
     """Write :func:`pbrt_text`."""
-    Path(path).write_text(pbrt_text(result, which, scene_unit_mm))
+    Path(path).write_text(pbrt_text(result, which, scene_unit_mm, wavelengths_nm))
 
 
 _TOKEN = re.compile(r'\s+|#[^\n]*|"[^"\n]*"|\[|\]|[^\s\[\]"#]+')
@@ -142,6 +179,18 @@ def _value(tok: str, kind: str, where: str) -> Any:
         raise ValueError(f"{where}: {tok!r} is not a number") from None
 
 
+def _check_spectrum(values: list[Any], where: str) -> None:
+    """pbrt-v4's rules for an inline spectrum: wavelength-value pairs, wavelengths increasing."""
+    if any(isinstance(v, str) for v in values):
+        raise ValueError(f"{where}: a spectrum is numbers (wavelength-value pairs) or one quoted name, got both")
+    if len(values) % 2:
+        raise ValueError(f"{where}: a spectrum needs wavelength-value pairs, got an odd number of values ({len(values)})")
+    lam = values[0::2]
+    bad = next((i for i in range(1, len(lam)) if lam[i] <= lam[i - 1]), None)
+    if bad is not None:
+        raise ValueError(f"{where}: spectrum wavelengths must increase, got {lam[bad - 1]:g} then {lam[bad]:g} nm")
+
+
 def read_pbrt_media(path: str | Path) -> dict[str, dict[str, Any]]:
     """The named media of a pbrt-v4 file: name -> parameter name -> value (one value) or list of values,
     with ``"type"`` the medium's type.
@@ -150,8 +199,9 @@ def read_pbrt_media(path: str | Path) -> dict[str, dict[str, Any]]:
     ------
     ValueError
         Naming the file and line: a statement other than ``MakeNamedMedium``, a parameter declaration
-        that is not ``"type name"`` with a pbrt-v4 type, a value list of the wrong length, a medium
-        without a ``"string type"``, or a name defined twice.
+        that is not ``"type name"`` with a pbrt-v4 type, a value list of the wrong length, a numeric
+        ``spectrum`` that is not wavelength-value pairs in increasing wavelength, a medium without a
+        ``"string type"``, or a name defined twice.
     """
     path = Path(path)
     toks = _tokens(path.read_text(), str(path))
@@ -194,6 +244,8 @@ def read_pbrt_media(path: str | Path) -> dict[str, dict[str, Any]]:
             n = PARAMETER_TYPES[kind]
             if not values or len(values) % n:
                 raise ValueError(f"{where}: parameter {decl} needs a multiple of {n} values, got {len(values)}")
+            if kind == "spectrum" and not isinstance(values[0], str):
+                _check_spectrum(values, f"{where}: parameter {decl}")
             if pname in params:
                 raise ValueError(f"{where}: parameter {pname!r} given twice")
             params[pname] = values[0] if len(values) == 1 else values

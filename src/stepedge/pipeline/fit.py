@@ -19,7 +19,7 @@ from stepedge.fit import (
     prepare_dictionary,
     quadratic_coefficients,
 )
-from stepedge.formats.media import write_mitsuba_json, write_mitsuba_xml
+from stepedge.formats.media import write_mitsuba_json, write_mitsuba_spectral_xml, write_mitsuba_xml
 from stepedge.formats.pbrt_media import write_pbrt_media
 from stepedge.formats.profiles_csv import read_profiles_csv
 from stepedge.formats.results_json import read_results_json, write_results_json
@@ -136,10 +136,22 @@ def tables_stage(config_data: Mapping[str, Any], measurement_json: str | Path, f
                  table_csv: str | Path, table_md: str | Path, table_json: str | Path, free_csv: str | Path,
                  runner_up_csv: str | Path, media_json: str | Path, media_xml: str | Path, media_pbrt: str | Path,
                  *, store: str | Path, provenance_config: Mapping[str, Any],
-                 inputs: Mapping[str, Sequence[str | Path] | str | Path]) -> None:
+                 inputs: Mapping[str, Sequence[str | Path] | str | Path],
+                 media_spectral_xml: str | Path | None = None) -> None:
     """Table 1 (CSV, Markdown and JSON, the last two with the provenance of ``provenance_config``, the
-    run's whole config; constrained and free g), runner-up records, Mitsuba 3 and pbrt-v4 media."""
+    run's whole config; constrained and free g), runner-up records, Mitsuba 3 and pbrt-v4 media; with
+    ``media_spectral_xml``, which needs every band's ``wavelength_nm``, also the spectral Mitsuba media as XML.
+
+    Raises
+    ------
+    ValueError
+        ``media_spectral_xml`` given while a band has no ``wavelength_nm`` (naming the bands).
+    """
     config = load_config(config_data)
+    wavelengths_nm = {b.name: b.wavelength_nm for b in config.bands}
+    if media_spectral_xml is not None and None in wavelengths_nm.values():
+        raise ValueError(f"bands: {[b for b, w in wavelengths_nm.items() if w is None]} have no wavelength_nm; "
+                         f"the spectral media ({media_spectral_xml}) need every band's centre wavelength")
     provenance = result_provenance(provenance_config, store, inputs)
     glob = read_results_json(measurement_json)
     parts = [read_results_json(p) for p in fit_jsons]
@@ -156,7 +168,9 @@ def tables_stage(config_data: Mapping[str, Any], measurement_json: str | Path, f
         write_results_json(merged, json_tmp, provenance=provenance)
         write_results_csv(merged, free_tmp, which="free", codes=codes)
         write_runner_up_csv(merged, runner_tmp)
-        write_mitsuba_json(merged, media_json_tmp, scene_unit_mm=unit,
-                           wavelengths_nm={b.name: b.wavelength_nm for b in config.bands})
+        write_mitsuba_json(merged, media_json_tmp, scene_unit_mm=unit, wavelengths_nm=wavelengths_nm)
         write_mitsuba_xml(merged, media_xml_tmp, scene_unit_mm=unit)
-        write_pbrt_media(merged, pbrt_tmp, scene_unit_mm=unit)
+        if media_spectral_xml is not None:
+            write_mitsuba_spectral_xml(merged, stack.enter_context(atomic_output(media_spectral_xml)), wavelengths_nm,
+                                       scene_unit_mm=unit)
+        write_pbrt_media(merged, pbrt_tmp, scene_unit_mm=unit, wavelengths_nm=wavelengths_nm)
