@@ -58,7 +58,6 @@ def test_bad_bands_are_refused_naming_the_key(change, message):
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"render": {"integrator": "volpath"}}, "render.integrator: 'volpath' renders three bands"),
     ({"setup": {"reflector": {"albedo_source": "calibration"}}, "calibration_sheet": "SHEET"},
      "setup.reflector.albedo_source: 'calibration' measures the camera's bands"),
     ({"samples": "SHEET", "sample_input": "raw"}, "raw photographs give the camera's bands"),
@@ -78,6 +77,7 @@ def test_what_the_bands_allow_of_the_rest(tmp_path, change, message):
     with pytest.raises(ConfigError, match=message):
         check_band_usage(cfg)
     check_band_usage(load_config(FOUR))  # the fast renderer with profile input and configured albedos
+    check_band_usage(load_config({**FOUR, "render": {"integrator": "volpath"}}))  # volpath, three bands at a time
 
 
 def test_rule_params_carry_the_bands_and_their_albedos():
@@ -359,6 +359,73 @@ def test_the_workflow_writes_the_spectral_exports(tmp_path):
         pairs = dict(np.reshape(pbrt[element.get("id")]["sigma_a"], (-1, 2)))
         np.testing.assert_allclose([pairs[wl[c]] for c in "RGB"],
                                    [10.0 * fits[c].mu_per_mm * (1 - fits[c].alpha) for c in "RGB"], rtol=1e-12)
+
+
+
+def test_band_groups_pad_the_last_group_with_its_last_band():
+    from stepedge.render import band_groups
+
+    assert band_groups(3) == [(0, 1, 2)]
+    assert band_groups(1) == [(0, 0, 0)]
+    assert band_groups(5) == [(0, 1, 2), (3, 4, 4)]
+    assert band_groups(7) == [(0, 1, 2), (3, 4, 5), (6, 6, 6)]
+    with pytest.raises(ValueError, match="at least one band"):
+        band_groups(0)
+
+
+@pytest.mark.parametrize("variant", ["llvm_ad_rgb", "scalar_rgb"])
+def test_volpath_renders_any_number_of_bands_three_at_a_time(variant):
+    """A 5-band volpath shard (two groups of three, the last padded) whose first three bands have the RGB
+    config's reflector albedos: those bands' records and standard errors are the RGB shard's byte for
+    byte; a fourth band with the first band's albedos gives the first band's bytes (the groups share
+    their path samples); a fifth with other albedos another record; one kernel per group, none per record."""
+    pytest.importorskip("mitsuba")
+    from conftest import tiny_data
+    from stepedge.dictionary import render_shard
+    from stepedge.medium import Medium
+    from stepedge.render import RecordRenderer
+    from stepedge.scene import KernelCensus, select_variant
+
+    if select_variant(variant) != variant:
+        pytest.skip(f"Mitsuba's {variant} variant is not available")
+    rgb = load_config(tiny_data(integrator="volpath", variant=variant))
+    w, b = rgb.setup.reflector.white_rgb, rgb.setup.reflector.black_rgb
+    data = tiny_data(integrator="volpath", variant=variant)
+    data["bands"] = ["R", "G", "B", "R_again", "grey"]
+    data["setup"]["reflector"].update(white_rgb=[*w, w[0], 0.5], black_rgb=[*b, b[0], 0.1])
+    five = load_config(data)
+    check_band_usage(five)
+    from stepedge.dictionary import n_shards
+
+    assert n_shards(five) == n_shards(rgb) == 3
+    shards3 = [render_shard(rgb, i) for i in range(3)]
+    shards5 = [render_shard(five, i) for i in range(3)]
+    s3 = dataclasses.replace(shards3[0], mean=np.concatenate([x.mean for x in shards3]),
+                             stderr=np.concatenate([x.stderr for x in shards3]),
+                             nan_samples=np.concatenate([x.nan_samples for x in shards3]))
+    s5 = dataclasses.replace(shards5[0], mean=np.concatenate([x.mean for x in shards5]),
+                             stderr=np.concatenate([x.stderr for x in shards5]),
+                             nan_samples=np.concatenate([x.nan_samples for x in shards5]))
+    assert s3.mean.shape[:2] == (8, 3) and s5.mean.shape[1] == 5 and s5.mean.dtype == s3.mean.dtype
+    assert s5.mean[:, :3].tobytes() == s3.mean.tobytes() and s5.stderr[:, :3].tobytes() == s3.stderr.tobytes()
+    assert s5.mean[:, 3].tobytes() == s5.mean[:, 0].tobytes() and s5.stderr[:, 3].tobytes() == s5.stderr[:, 0].tobytes()
+    diff = np.abs(s5.mean[:, 4] - s5.mean[:, 0]).max(axis=1)  # albedo 0.5 against 0.985 on the white side
+    assert diff.max() > 0.1, diff  # (a thick absorbing slab can hide the reflector entirely)
+    np.testing.assert_array_equal(s5.nan_samples, s3.nan_samples)
+    if variant.startswith("scalar"):
+        return
+    # kernels: one render kernel per band group, none per record (a scene loaded again has kernels of
+    # other hashes, so counts are compared across renderers, hashes within one)
+    counts = []
+    for cfg in (rgb, five):
+        census = KernelCensus().start(variant)
+        renderer = RecordRenderer(cfg.setup, cfg.render)
+        renderer.render(t_mm=0.5, medium=Medium(mu_per_mm=2.0, alpha=0.9, g=0.4), seed=3)
+        first = set(census.take().distinct)
+        renderer.render(t_mm=1.0, medium=Medium(mu_per_mm=8.0, alpha=0.5, g=0.4), seed=4)
+        assert census.take().distinct == first, "a new record launched a new kernel"
+        counts.append(len(first))
+    assert counts[1] == counts[0] + 1, counts  # two groups: one more render kernel
 
 
 #: eight bands, their reflector albedos and the band-dependent truth, off the grid below in mu and alpha

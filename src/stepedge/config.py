@@ -828,7 +828,8 @@ def _check_bands(raw: Mapping[str, Any]) -> None:
 
 def check_band_usage(config: "Config") -> None:
     """What the bands allow of the rest of the (whole) configuration: raw photographs and the
-    calibrated albedos give the camera's R, G, B only, and volpath renders three bands at a time.
+    calibrated albedos give the camera's R, G, B only (volpath renders any number of bands, three at a
+    time: :func:`stepedge.render.band_groups`).
 
     Raises
     ------
@@ -846,9 +847,6 @@ def check_band_usage(config: "Config") -> None:
         raise ConfigError(f"setup.reflector.albedo_source: 'calibration' measures the camera's bands "
                           f"{list(DEFAULT_BANDS)}, but bands is {list(names)}: give the albedos per band in "
                           "setup.reflector.white_rgb and black_rgb (albedo_source: config)")
-    if config.render.integrator == "volpath" and len(names) != 3:
-        raise ConfigError(f"render.integrator: 'volpath' renders three bands at a time, but bands has "
-                          f"{len(names)}: {list(names)}; use the fast renderer (render.integrator: fast)")
 
 
 def _check_cross_keys(raw: Mapping[str, Any]) -> None:
