@@ -428,6 +428,18 @@ def test_volpath_renders_any_number_of_bands_three_at_a_time(variant):
     assert counts[1] == counts[0] + 1, counts  # two groups: one more render kernel
 
 
+
+def test_a_volpath_plan_of_four_bands_sizes_its_render_jobs_for_two_groups():
+    from stepedge.workflow import make_plan
+
+    rgb = {"samples": None, "calibration_sheet": None, "render": {"integrator": "volpath", "spp": 262144},
+           "setup": {"reflector": {"albedo_source": "config"}}}
+    four = copy.deepcopy(FOUR)
+    four["render"] = {"integrator": "volpath", "spp": 262144}
+    t3, t4 = make_plan(rgb).render_runtime_min, make_plan(four).render_runtime_min
+    assert t3 > 50 and t4 in (2 * t3 - 1, 2 * t3, 2 * t3 + 1), (t3, t4)  # ceil of twice the paths
+
+
 #: eight bands, their reflector albedos and the band-dependent truth, off the grid below in mu and alpha
 EIGHT = [f"b{wl}" for wl in range(400, 720, 40)]
 EIGHT_WHITE = [0.90, 0.93, 0.95, 0.96, 0.97, 0.975, 0.98, 0.985]

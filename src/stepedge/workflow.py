@@ -26,6 +26,7 @@ from stepedge.fastpath import events_per_path
 from stepedge.formats.store import store_problem
 from stepedge.io import import_closure, source_hash
 from stepedge.provenance import record_command
+from stepedge.render import band_groups
 from stepedge.samples import load_calibration_sheet, load_profile_sheet, load_sample_sheet
 
 __all__ = ["code_version", "CALIBRATION_JSON", "FLAT_FIELD_NPZ", "STORE", "Plan", "make_plan", "plan_or_exit",
@@ -211,7 +212,8 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
         lanes = config.setup.record.pixels * r.spp_per_pass
         # Dr.Jit keeps a few dozen 4-byte values per lane alive during a volpath pass.
         render_mem_mb = int(1000 + lanes * 400 / 1e6)
-        paths = r.shard_size * r.spp * config.setup.record.pixels
+        # a render of every pixel's spp per group of three bands (stepedge.render.band_groups)
+        paths = r.shard_size * r.spp * config.setup.record.pixels * len(band_groups(len(config.bands)))
         runtime_min = max(5, math.ceil(3 * paths / (PATHS_PER_SECOND_PER_THREAD * r.threads) / 60))
     store_mb = config.grid.size * len(config.bands) * config.setup.record.pixels * 4 * 2 / 1e6
     calibration_files: dict[str, str] = {}
