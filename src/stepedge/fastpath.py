@@ -70,7 +70,7 @@ import numpy as np
 from scipy import sparse
 
 from stepedge.config import RenderSettings, Setup
-from stepedge.mc_error import coefficient_cov
+from stepedge.mc_error import pass_statistics
 from stepedge.medium import Medium
 from stepedge.scene import interface_bsdf, light_dict, medium_dict, reflector_bsdf, select_variant
 from stepedge.seeds import pass_seed
@@ -398,7 +398,5 @@ class FastRenderer:
             paths += ps.n_paths
             nan_paths += ps.nan_paths
         m = np.stack(means)
-        mean = m.mean(axis=0)
-        stderr = m.std(axis=0, ddof=1) / math.sqrt(passes) if passes > 1 else np.full_like(mean, np.nan)
-        error_cov = coefficient_cov(m) if passes > 1 else np.full(mean.shape[:-1] + (3,), np.nan)
+        mean, stderr, error_cov = pass_statistics(m)
         return SetResult(mean=mean, stderr=stderr, error_cov=error_cov, paths=paths, nan_paths=nan_paths)

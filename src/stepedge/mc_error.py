@@ -16,9 +16,11 @@ independent pixels: their ``error_cov`` is zero and their stderr is all residual
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["contrast_basis", "coefficient_cov", "lowrank_variance", "residual_variance"]
+__all__ = ["contrast_basis", "coefficient_cov", "pass_statistics", "lowrank_variance", "residual_variance"]
 
 #: A record whose pixels vary by less than this (rms, reflectance factor) has no contrast direction.
 FLAT_RMS = 1e-9
@@ -38,25 +40,36 @@ def coefficient_cov(pass_means: np.ndarray) -> np.ndarray:
 
     Per pass, the deviation ``d`` from the mean is projected: ``c0 = mean(d)``,
     ``c1 = <d - c0, s> / <s, s>`` (``s`` is orthogonal to the constant, so the two decouple; removing
-    ``c0`` first keeps the rounding of ``sum(s)`` out of ``c1``); the sample
-    covariance of the coefficients over the passes (ddof 1) divided by the number of passes is the
-    covariance of the mean's coefficients.
+    ``c0`` keeps the rounding of ``sum(s)`` out of ``c1``); the sample covariance of the coefficients
+    over the passes (ddof 1) divided by the number of passes is the covariance of the mean's
+    coefficients.
     """
+    return pass_statistics(pass_means)[2]
+
+
+def pass_statistics(pass_means: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The mean of ``pass_means`` (passes on axis 0, pixels last), its standard error (the passes' sample
+    standard deviation, ddof 1, over sqrt(passes): the bytes of ``std(axis=0, ddof=1) / sqrt(n)``) and
+    :func:`coefficient_cov`, from one deviation array. NaN stderr and covariance for a single pass."""
     m = np.asarray(pass_means, dtype=np.float64)
     n = m.shape[0]
     mean = m.mean(axis=0)
+    if n < 2:
+        return mean, np.full_like(mean, np.nan), np.full(mean.shape[:-1] + (3,), np.nan)
+    d = m - mean
+    stderr = np.sqrt((d * d).sum(axis=0) / (n - 1)) / math.sqrt(n)
     s = contrast_basis(mean)
     ss = (s * s).sum(axis=-1)
-    d = m - mean
     c0 = d.mean(axis=-1)
-    # c1 is projected from d less its mean: sum(s) is zero only up to rounding, and for a nearly flat
-    # record (contrast far below the pass-to-pass offsets c0) c0 * sum(s) would otherwise outweigh <d, s>
+    # <d - c0, s> = <d, s> - c0 sum(s): sum(s) is zero only up to rounding, and for a nearly flat record
+    # (contrast far below the pass-to-pass offsets c0) c0 * sum(s) would otherwise outweigh <d, s>
+    num = np.einsum("...x,...x->...", d, s) - c0 * s.sum(axis=-1)  # NumPy's own loop, no BLAS
     with np.errstate(divide="ignore", invalid="ignore"):
-        c1 = np.where(ss > 0, ((d - c0[..., None]) * s).sum(axis=-1) / np.where(ss > 0, ss, 1.0), 0.0)
+        c1 = np.where(ss > 0, num / np.where(ss > 0, ss, 1.0), 0.0)
     var0 = (c0 * c0).sum(axis=0) / (n - 1) / n
     cov01 = (c0 * c1).sum(axis=0) / (n - 1) / n
     var1 = (c1 * c1).sum(axis=0) / (n - 1) / n
-    return np.stack([var0, cov01, var1], axis=-1)
+    return mean, stderr, np.stack([var0, cov01, var1], axis=-1)
 
 
 def lowrank_variance(profiles: np.ndarray, error_cov: np.ndarray) -> np.ndarray:
