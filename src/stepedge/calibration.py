@@ -25,7 +25,11 @@ Reference reflectances: per-channel band averages of the "ColorChecker N Ohta"
 spectra (``colour.SDS_COLOURCHECKERS``) weighted by camera sensitivity x
 illuminant, default ``colour.MSDS_CAMERA_SENSITIVITIES["Nikon 5100 (NPL)"]``
 and CIE D55 (the paper's lamps are 5500 K). For the near-flat neutral patches
-the choice of camera barely matters (< 0.5 %).
+the choice of camera barely matters (< 0.5 %). Bands other than the camera's
+R, G, B (``bands``, e.g. a monochrome camera behind a filter) are weighted by a
+Gaussian of the band's ``fwhm_nm`` about its ``wavelength_nm`` times the
+illuminant (:func:`reference_patch_bands`); the images then have one channel
+per band.
 
 Patch locations are given as the centres of the four corner patches (top-left
 = patch 1 "dark skin", top-right = patch 6 "bluish green", bottom-right =
@@ -42,7 +46,7 @@ from functools import lru_cache
 import numpy as np
 from scipy import ndimage, signal, stats
 
-from stepedge.config import CalibrationSettings
+from stepedge.config import DEFAULT_BANDS, Band, CalibrationSettings, band_names
 from stepedge.scale import ReflectanceScale
 
 __all__ = [
@@ -57,6 +61,7 @@ __all__ = [
     "PATCH_NAMES",
     "NEUTRAL_INDICES",
     "reference_patch_rgb",
+    "reference_patch_bands",
     "homography",
     "patch_grid_centres",
     "measure_patches",
@@ -167,22 +172,23 @@ class PitchEstimate:
 class ReflectorAlbedo:
     """White and black reflectance factors of the reflector (per channel)."""
 
-    white_rgb: tuple[float, float, float]
-    black_rgb: tuple[float, float, float]
-    white_sd_rgb: tuple[float, float, float]
-    black_sd_rgb: tuple[float, float, float]
+    white_rgb: tuple[float, ...]
+    black_rgb: tuple[float, ...]
+    white_sd_rgb: tuple[float, ...]
+    black_sd_rgb: tuple[float, ...]
     n_white: int
     n_black: int
 
 
 @dataclass(frozen=True)
 class Calibration:
-    """All calibration results; see :func:`calibration_to_dict` for the JSON layout."""
+    """All calibration results, per channel (``bands``: the camera's R, G, B, or the configured bands
+    with their reference weights); see :func:`calibration_to_dict` for the JSON layout."""
 
-    linearity: tuple[ChannelLinearity, ChannelLinearity, ChannelLinearity]
+    linearity: tuple[ChannelLinearity, ...]
     neutral_reference_rgb: np.ndarray
     neutral_measured_rgb: np.ndarray
-    white_point_rgb: tuple[float, float, float]
+    white_point_rgb: tuple[float, ...]
     flat_field: FlatField
     pitch: PitchEstimate
     reflector: ReflectorAlbedo
@@ -191,6 +197,12 @@ class Calibration:
     sources: Mapping[str, str]
     reference_checker: str
     neutral_patch_names: tuple[str, ...]
+    bands: tuple[Band, ...] | None
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The channel names: the camera's R, G, B, or the bands'."""
+        return DEFAULT_BANDS if self.bands is None else band_names(self.bands)
 
     @property
     def gains_rgb(self) -> np.ndarray:
@@ -233,6 +245,54 @@ def reference_patch_rgb(camera: str = "Nikon 5100 (NPL)", illuminant: str = "D55
         sum(R(l) S_c(l) E(l)) / sum(S_c(l) E(l)) for each patch and channel.
     """
     return _reference_patch_rgb(camera, illuminant).copy()
+
+
+#: Wavelength grid (nm) of the narrow-band reference: the checker's spectra (380-780 nm) at 1 nm
+BAND_SHAPE_NM = (380, 780, 1)
+
+
+@lru_cache(maxsize=8)
+def _reference_patch_bands(bands: tuple[tuple[float, float], ...], illuminant: str) -> np.ndarray:
+    import colour
+
+    shape = colour.SpectralShape(*BAND_SHAPE_NM)
+    wl = shape.wavelengths
+    ill = colour.SDS_ILLUMINANTS[illuminant].copy().align(shape).values
+    sigma = np.array([f for _, f in bands]) / (2.0 * np.sqrt(2.0 * np.log(2.0)))
+    centre = np.array([c for c, _ in bands])
+    weight = np.exp(-0.5 * ((wl[:, None] - centre) / sigma) ** 2) * ill[:, None]  # (n_wl, n_bands)
+    out = []
+    for sd in colour.SDS_COLOURCHECKERS[CHECKER_NAME].values():
+        refl = sd.copy().align(shape).values
+        out.append((refl[:, None] * weight).sum(0) / weight.sum(0))
+    return np.array(out)
+
+
+def reference_patch_bands(bands: Sequence[Band], illuminant: str = "D55") -> np.ndarray:
+    """Reference reflectance of the 24 patches in narrow bands: each band's weight is a Gaussian of
+    its ``fwhm_nm`` about its ``wavelength_nm`` times the illuminant, on 380-780 nm in 1 nm steps (the
+    checker's spectra interpolated by colour).
+
+    Returns
+    -------
+    ndarray, shape (24, n_bands)
+        sum(R(l) G_b(l) E(l)) / sum(G_b(l) E(l)) for each patch and band.
+
+    Raises
+    ------
+    ValueError
+        For a band without a wavelength, or whose Gaussian lies outside 380-780 nm.
+    """
+    lo, hi, _ = BAND_SHAPE_NM
+    for i, b in enumerate(bands):
+        if b.wavelength_nm is None:
+            raise ValueError(f"bands.{i}.wavelength_nm: band {b.name!r} has no wavelength; the calibration of a "
+                             "band other than the camera's R, G, B needs it")
+        if not (lo <= b.wavelength_nm - b.fwhm_nm / 2 and b.wavelength_nm + b.fwhm_nm / 2 <= hi):
+            raise ValueError(f"bands.{i}: band {b.name!r} ({b.wavelength_nm:g} nm, fwhm {b.fwhm_nm:g} nm) reaches "
+                             f"outside the colour checker's reference spectra ({lo}-{hi} nm)")
+    return _reference_patch_bands(tuple((float(b.wavelength_nm), float(b.fwhm_nm)) for b in bands),  # type: ignore[arg-type]
+                                  illuminant).copy()
 
 
 # --------------------------------------------------------------------------- patches
@@ -280,14 +340,14 @@ def measure_patches(rgb: np.ndarray, centres_px: np.ndarray, half_size_px: float
     NaN samples (masked saturation) flag the patch as saturated and are
     ignored in the statistics.
     """
-    h, w, _ = rgb.shape
+    h, w, nc = rgb.shape
     hs = max(1, int(round(half_size_px)))
     means, sds, ns, sat = [], [], [], []
     for x, y in np.asarray(centres_px, float):
         xi, yi = int(round(x)), int(round(y))
         if xi - hs < 0 or yi - hs < 0 or xi + hs >= w or yi + hs >= h:
             raise ValueError(f"colour-checker patch at ({x:.1f}, {y:.1f}) px lies outside the image")
-        win = rgb[yi - hs : yi + hs + 1, xi - hs : xi + hs + 1].reshape(-1, 3)
+        win = rgb[yi - hs : yi + hs + 1, xi - hs : xi + hs + 1].reshape(-1, nc)
         sat.append(bool(np.isnan(win).any()))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -340,6 +400,7 @@ def check_linearity(
     max_deviation: float = 0.03,
     min_r_squared: float = 0.999,
     source: str = "",
+    channels: Sequence[str] = DEFAULT_BANDS,
 ) -> None:
     """Raise or warn when the camera response is not linear.
 
@@ -349,7 +410,7 @@ def check_linearity(
     above ``warn_deviation``.
     """
     where = f"{source}: " if source else ""
-    for name, f in zip("RGB", fits, strict=True):
+    for name, f in zip(channels, fits, strict=True):
         if not (f.gain > 0) or f.worst_deviation > max_deviation or f.r_squared < min_r_squared:
             raise ValueError(
                 f"{where}camera response is not linear in channel {name} "
@@ -407,11 +468,11 @@ def flat_field_map(rgb: np.ndarray, region: Box, sigma_px: float = 8.0, source: 
         Gaussian denoising width.
     """
     rel = np.empty_like(rgb, dtype=float)
-    for c in range(3):
+    for c in range(rgb.shape[2]):
         sm = _nan_gaussian(rgb[..., c], sigma_px)
         rel[..., c] = sm / np.nanmean(sm[region.slices])
     reg = rel[region.slices]
-    mad = tuple(float(np.nanmean(np.abs(reg[..., c] - 1.0))) for c in range(3))
+    mad = tuple(float(np.nanmean(np.abs(reg[..., c] - 1.0))) for c in range(rgb.shape[2]))
     return FlatField(
         relative=rel,
         region=region,
@@ -550,8 +611,8 @@ def measure_reflector_albedo(
             raise ValueError(f"reflector: too few {name} pixels left after a {it}-px margin")
         vals = img[m]
         res[name] = (
-            tuple(float(stats.trim_mean(vals[:, c], trim)) for c in range(3)),
-            tuple(float(vals[:, c].std() / np.sqrt(vals.shape[0])) for c in range(3)),
+            tuple(float(stats.trim_mean(vals[:, c], trim)) for c in range(img.shape[2])),
+            tuple(float(vals[:, c].std() / np.sqrt(vals.shape[0])) for c in range(img.shape[2])),
             int(m.sum()),
         )
     return ReflectorAlbedo(
@@ -575,8 +636,12 @@ def calibrate(
     square_mm: float,
     config: CalibrationSettings,
     sources: Mapping[str, str] | None = None,
+    bands: Sequence[Band] | None = None,
 ) -> Calibration:
     """Run the whole calibration on developed linear images (no I/O).
+
+    ``bands`` other than the camera's R, G, B (by name) are calibrated against the narrow-band
+    reference (:func:`reference_patch_bands`); the images must then have one channel per band.
 
     Order: pixel pitch (reflector) -> flat field (region = ``flat_region_mm``
     square) -> neutral-patch linearity on the flat-fielded checker ->
@@ -589,6 +654,12 @@ def calibrate(
         geometry mismatch; messages name the offending file.
     """
     sources = dict(sources or {})
+    own = None if bands is None or band_names(bands) == DEFAULT_BANDS else tuple(bands)
+    channels = DEFAULT_BANDS if own is None else band_names(own)
+    for key, img in (("colour_checker", checker_rgb), ("flat_field", flat_rgb), ("reflector", reflector_rgb)):
+        if img.ndim != 3 or img.shape[2] != len(channels):
+            raise ValueError(f"{sources.get(key, key)}: image has {img.shape[2] if img.ndim == 3 else 1} channel(s), "
+                             f"but the bands are {len(channels)}: {list(channels)}")
     pitch = estimate_pixel_pitch(reflector_rgb, square_mm)
     region = centred_box(
         flat_rgb.shape, config.flat_region_mm * 1000.0 / pitch.pixel_pitch_um, config.flat_region_centre_px
@@ -608,7 +679,8 @@ def calibrate(
     bad = [PATCH_NAMES[i] for i in idx if patches.saturated[i]]
     if bad:
         raise ValueError(f"{src_cc}: saturated (or masked) pixels in neutral patches {bad}; reduce exposure")
-    reference = reference_patch_rgb(config.camera_sensitivities, config.illuminant)[idx]
+    reference = (reference_patch_rgb(config.camera_sensitivities, config.illuminant) if own is None
+                 else reference_patch_bands(own, config.illuminant))[idx]
     measured = patches.mean_rgb[idx]
     fits = fit_linearity(measured, reference, config.linearity_offset)
     check_linearity(
@@ -617,6 +689,7 @@ def calibrate(
         max_deviation=config.linearity_max_deviation,
         min_r_squared=config.linearity_min_r_squared,
         source=src_cc,
+        channels=channels,
     )
     gains = np.array([f.gain for f in fits])
     offsets = np.array([f.offset for f in fits])
@@ -642,6 +715,7 @@ def calibrate(
         sources=sources,
         reference_checker=CHECKER_NAME,
         neutral_patch_names=tuple(PATCH_NAMES[i] for i in NEUTRAL_INDICES),
+        bands=own,
     )
 
 

@@ -191,10 +191,13 @@ class _Section:
 @dataclass(frozen=True, kw_only=True)
 class Band:
     """One measured spectral band (a channel of the dictionary, the fit and the tables): its name and,
-    when known, its centre wavelength in nm (config ``bands``)."""
+    when known, its centre wavelength in nm, and the width (FWHM, nm) of its response about it, which
+    the colour-checker calibration of a band other than R, G, B weights the reference spectra by
+    (config ``bands``)."""
 
     name: str
     wavelength_nm: float | None
+    fwhm_nm: float
 
 
 #: The camera's own colour bands: what raw captures give, and the default of ``bands``.
@@ -803,13 +806,16 @@ def _check_finite(value: Any, key: str) -> None:
 
 def _bands(items: Sequence[Any]) -> tuple[Band, ...]:
     """The validated ``bands`` as records (a bare name has no wavelength)."""
+    props = _subschema("bands")["items"]["oneOf"][1]["properties"]
+    fwhm_default = float(props["fwhm_nm"]["default"])
     out = []
     for item in items:
         if isinstance(item, str):
-            out.append(Band(name=item, wavelength_nm=None))
+            out.append(Band(name=item, wavelength_nm=None, fwhm_nm=fwhm_default))
         else:
             wl = item.get("wavelength_nm")
-            out.append(Band(name=str(item["name"]), wavelength_nm=None if wl is None else float(wl)))
+            out.append(Band(name=str(item["name"]), wavelength_nm=None if wl is None else float(wl),
+                            fwhm_nm=float(item.get("fwhm_nm", fwhm_default))))
     return tuple(out)
 
 
@@ -827,8 +833,9 @@ def _check_bands(raw: Mapping[str, Any]) -> None:
 
 
 def check_band_usage(config: "Config") -> None:
-    """What the bands allow of the rest of the (whole) configuration: raw photographs and the
-    calibrated albedos give the camera's R, G, B only, and volpath renders three bands at a time.
+    """What the bands allow of the rest of the (whole) configuration: colour raw photographs give the
+    camera's R, G, B and a monochrome raw one band; the colour-checker calibration of other bands needs
+    each band's wavelength; volpath renders three bands at a time.
 
     Raises
     ------
@@ -838,14 +845,22 @@ def check_band_usage(config: "Config") -> None:
     names = band_names(config.bands)
     if names == DEFAULT_BANDS:
         return
-    if config.sample_input == "raw" and config.samples_path is not None:
-        raise ConfigError(f"bands: {list(names)} with sample_input 'raw': raw photographs give the camera's "
-                          f"bands {list(DEFAULT_BANDS)}; give other bands as profile CSVs (sample_input: "
-                          "profiles, one column per band)")
-    if config.albedo_source == "calibration":
+    raw_input = config.sample_input == "raw" and config.samples_path is not None
+    if raw_input and len(names) != 1:
+        raise ConfigError(f"bands: {list(names)} with sample_input 'raw': colour raw photographs give the camera's "
+                          f"bands {list(DEFAULT_BANDS)} and a monochrome raw one band; give other bands as profile "
+                          "CSVs (sample_input: profiles, one column per band)")
+    if config.albedo_source == "calibration" and len(names) != 1:
         raise ConfigError(f"setup.reflector.albedo_source: 'calibration' measures the camera's bands "
-                          f"{list(DEFAULT_BANDS)}, but bands is {list(names)}: give the albedos per band in "
-                          "setup.reflector.white_rgb and black_rgb (albedo_source: config)")
+                          f"{list(DEFAULT_BANDS)}, or one band with a monochrome camera, but bands is {list(names)}: "
+                          "give the albedos per band in setup.reflector.white_rgb and black_rgb (albedo_source: "
+                          "config)")
+    if raw_input or config.albedo_source == "calibration":  # the colour checker is calibrated in these bands
+        for i, band in enumerate(config.bands):
+            if band.wavelength_nm is None:
+                raise ConfigError(f"bands.{i}.wavelength_nm: band {band.name!r} has no wavelength; the colour-checker "
+                                  "calibration of a band other than the camera's R, G, B weights the reference "
+                                  "spectra by a band of fwhm_nm about it ({name: ..., wavelength_nm: ...})")
     if config.render.integrator == "volpath" and len(names) != 3:
         raise ConfigError(f"render.integrator: 'volpath' renders three bands at a time, but bands has "
                           f"{len(names)}: {list(names)}; use the fast renderer (render.integrator: fast)")

@@ -23,7 +23,7 @@ properties:
     type: ["string", "null"]
     default: config/samples.tsv
   bands:
-    description: "The spectral bands (channels) measured, in the dictionary's channel order: each a name, or {name, wavelength_nm} with the band's centre wavelength in nm (null: none; with every band's wavelength the Mitsuba export also writes spectra). Raw photographs give the camera's R, G, B (the default); other bands come in as profile CSVs (sample_input: profiles) with one column per band. setup.reflector.white_rgb and black_rgb hold one albedo per band."
+    description: "The spectral bands (channels) measured, in the dictionary's channel order: each a name, or {name, wavelength_nm, fwhm_nm} with the band's centre wavelength and width in nm (wavelength null: none; with every band's wavelength the Mitsuba export also writes spectra). Colour raw photographs give the camera's R, G, B (the default); a monochrome raw gives one band; other bands come in as profile CSVs (sample_input: profiles) with one column per band. setup.reflector.white_rgb and black_rgb hold one albedo per band."
     type: array
     minItems: 1
     items:
@@ -34,10 +34,11 @@ properties:
           required: [name]
           properties:
             name: {description: "The band's name (a column of the profile CSVs, a channel of the tables).", type: string, pattern: "^[A-Za-z0-9_.-]+$"}
-            wavelength_nm: {description: "The band's centre wavelength in nm; null: not given.", type: ["number", "null"], exclusiveMinimum: 0, default: null}
+            wavelength_nm: {description: "The band's centre wavelength in nm; null: not given. The colour-checker calibration of a band other than the camera's R, G, B needs it.", type: ["number", "null"], exclusiveMinimum: 0, default: null}
+            fwhm_nm: {description: "Full width at half maximum in nm of the band's spectral response, taken as a Gaussian about wavelength_nm: the calibration weights the colour checker's reference spectra by it times calibration.illuminant (10 nm: a typical interference filter).", type: number, exclusiveMinimum: 0, default: 10.0}
     default: [R, G, B]
   sample_input:
-    description: "What the sample sheet's paths point at: 'raw' photographs (the camera's R, G, B; bands must be the default [R, G, B]) or 'profiles' extracted elsewhere (CSV: x_mm and one column per band, e.g. R, G, B, with optional <band>_sd)."
+    description: "What the sample sheet's paths point at: 'raw' photographs (colour raws give the camera's R, G, B, bands the default [R, G, B]; monochrome raws one band, bands one band with its wavelength_nm) or 'profiles' extracted elsewhere (CSV: x_mm and one column per band, e.g. R, G, B, with optional <band>_sd)."
     type: string
     enum: [raw, profiles]
     default: raw

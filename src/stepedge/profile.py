@@ -499,10 +499,12 @@ def extract_profile(
 
 
 def extract_profile_from_file(path: str | Path, *, scale: ReflectanceScale, record: RecordGeometry,
-                              settings: ProfileSettings, flat_relative: np.ndarray | None = None) -> ExtractedProfile:
+                              settings: ProfileSettings, flat_relative: np.ndarray | None = None,
+                              bands: Sequence[str] | None = None) -> ExtractedProfile:
     """Load a raw capture and run :func:`extract_profile` on it; refuse a capture whose pixels are
-    mostly saturated (more than :data:`MAX_SATURATED_FRACTION`)."""
-    img = load_raw(path)
+    mostly saturated (more than :data:`MAX_SATURATED_FRACTION`), or that does not give ``bands`` (when
+    given: a colour raw gives R, G, B, a monochrome raw one band)."""
+    img = load_raw(path, bands=bands)
     if img.saturated_fraction > MAX_SATURATED_FRACTION:
         raise ValueError(f"{path}: {img.saturated_fraction:.0%} of the pixels are saturated (at most "
                          f"{MAX_SATURATED_FRACTION:.0%} are masked and averaged around): reduce the exposure")

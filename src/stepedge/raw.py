@@ -1,4 +1,4 @@
-"""Development of camera raw files into linear camera RGB.
+"""Development of camera raw files into linear camera RGB, or one band for a monochrome sensor.
 
 The measurement relies on a *linear* camera response, so this module avoids
 every non-linear step that a normal raw converter applies:
@@ -30,12 +30,24 @@ internal scaling to 16 bit is not exactly (white - black) -> 65535 (a test DNG
 came out 1.31x brighter), and its saturation handling is opaque. Reading the
 mosaic directly keeps the normalisation explicit and exactly linear.
 
+A *monochrome* raw (no colour filter array: one sample per photosite, e.g. a DNG with
+PhotometricInterpretation LinearRaw and one sample per pixel; LibRaw reports one colour) is developed
+the same way into a one-channel image: black level subtracted, divided by ``white_level - black``,
+and binned 2 x 2 (each output pixel the mean of a quad's four photosites). The binning keeps the
+footprint, the noise model and the blur of the developed pixel those of a Bayer sensor of the same
+photosites, so captures of one sensor with and without a filter array share one geometry; its
+channel offset is (0, 0). LibRaw's colour bookkeeping means nothing for such a file (``raw_pattern``
+is the 1 x 1 ``[[6]]``, ``raw_colors`` are all 6, ``color_desc`` is ``GMCY``), so the development
+reads only ``num_colors``, the mosaic, the black level (``black_level_per_channel[0]``, which LibRaw
+repeats four times) and the white level.
+
 All results are float arrays normalised so that 0 is the black level and
 1 the white level.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -48,6 +60,8 @@ __all__ = [
     "load_raw",
     "normalise_mosaic",
     "bin_bayer",
+    "bin_mono",
+    "check_raw_bands",
     "channel_offsets_px",
     "bayer_pattern_string",
     "DEFAULT_SATURATION_FRACTION",
@@ -65,9 +79,10 @@ class RawImage:
 
     Attributes
     ----------
-    rgb : ndarray, shape (H, W, 3), float64
-        Linear camera RGB; 0 = black level, 1 = white level. Saturated samples
-        are NaN when the saturation policy was ``"mask"``.
+    rgb : ndarray, shape (H, W, 3) or (H, W, 1), float64
+        Linear camera RGB (a Bayer raw) or the one band of a monochrome raw;
+        0 = black level, 1 = white level. Saturated samples are NaN when the
+        saturation policy was ``"mask"``.
     path : Path
         The source file.
     black_level_per_channel : tuple of float
@@ -75,7 +90,7 @@ class RawImage:
     white_level : float
         White (clipping) level, in raw counts.
     pattern : str
-        Bayer pattern of the top-left quad, e.g. ``"RGGB"``.
+        Bayer pattern of the top-left quad, e.g. ``"RGGB"``, or ``"mono"``.
     saturated_fraction : float
         Fraction of output samples that touched the saturation threshold.
     channel_offsets_px : tuple of (dx, dy)
@@ -171,12 +186,8 @@ def bin_bayer(
     """
     if len(pattern) != 4 or sorted(set(pattern)) != ["B", "G", "R"]:
         raise ValueError(f"unsupported CFA pattern {pattern!r}; need a 2x2 RGB Bayer pattern")
-    h, w = (normalised.shape[0] // 2) * 2, (normalised.shape[1] // 2) * 2
-    sites = [normalised[dy:h:2, dx:w:2] for dy in (0, 1) for dx in (0, 1)]
-    if saturated is None:
-        sat_sites = [np.zeros_like(s, dtype=bool) for s in sites]
-    else:
-        sat_sites = [saturated[dy:h:2, dx:w:2] for dy in (0, 1) for dx in (0, 1)]
+    sites = _quad_sites(normalised)
+    sat_sites = [np.zeros_like(s, dtype=bool) for s in sites] if saturated is None else _quad_sites(saturated)
     rgb = np.empty(sites[0].shape + (3,), dtype=np.float64)
     sat = np.empty(sites[0].shape + (3,), dtype=bool)
     for c, letter in enumerate("RGB"):
@@ -186,11 +197,51 @@ def bin_bayer(
     return rgb, sat
 
 
+def bin_mono(
+    normalised: np.ndarray, saturated: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bin a monochrome mosaic 2 x 2: :func:`bin_bayer` for a sensor without a colour filter array,
+    each output pixel the mean of its quad's four photosites (saturated where any of them is), in
+    one channel: shapes (H//2, W//2, 1)."""
+    sites, sat_sites = _quad_sites(normalised), _quad_sites(saturated)
+    sat = np.zeros(sites[0].shape, bool) if saturated is None else np.any(sat_sites, axis=0)
+    return np.mean(sites, axis=0)[..., None], sat[..., None]
+
+
+def _quad_sites(mosaic: np.ndarray | None) -> list[np.ndarray]:
+    """The four photosites of every 2 x 2 quad (row-major), odd trailing rows and columns dropped."""
+    if mosaic is None:
+        return []
+    h, w = (mosaic.shape[0] // 2) * 2, (mosaic.shape[1] // 2) * 2
+    return [mosaic[dy:h:2, dx:w:2] for dy in (0, 1) for dx in (0, 1)]
+
+
+def check_raw_bands(image: RawImage, bands: Sequence[str]) -> None:
+    """Refuse a raw whose bands are not the configured ones: a colour (Bayer) raw gives the camera's
+    R, G, B, a monochrome raw one band.
+
+    Raises
+    ------
+    ValueError
+        Naming the file, what it gives and the configured bands.
+    """
+    n = image.rgb.shape[2]
+    if n == len(bands):
+        return
+    if image.pattern == "mono":
+        raise ValueError(f"{image.path}: a monochrome raw gives one band, but bands has {len(bands)}: "
+                         f"{list(bands)}; give one band (bands: [{{name: ..., wavelength_nm: ...}}]) or colour raws")
+    raise ValueError(f"{image.path}: a colour raw ({image.pattern} Bayer) gives the camera's {n} bands R, G, B, "
+                     f"but bands has {len(bands)}: {list(bands)}; give a monochrome raw for a one-band "
+                     "measurement, or set bands to [R, G, B]")
+
+
 def load_raw(
     path: str | Path,
     *,
     saturation: SaturationPolicy = "mask",
     saturation_fraction: float = DEFAULT_SATURATION_FRACTION,
+    bands: Sequence[str] | None = None,
 ) -> RawImage:
     """Read and develop a raw file into normalised linear camera RGB.
 
@@ -203,6 +254,8 @@ def load_raw(
         ``ValueError``, or keep the clipped values.
     saturation_fraction : float
         Threshold as a fraction of the black-to-white range.
+    bands : sequence of str, optional
+        The configured bands: the raw must give as many (:func:`check_raw_bands`).
 
     Returns
     -------
@@ -222,10 +275,15 @@ def load_raw(
     try:
         with rawpy.imread(str(path)) as raw:
             mosaic = np.array(raw.raw_image_visible, dtype=np.float64)
-            colors = np.array(raw.raw_colors_visible)
             black_levels = tuple(float(b) for b in raw.black_level_per_channel)
             white_level = float(raw.white_level)
-            pattern = bayer_pattern_string(raw.raw_pattern, raw.color_desc.decode("ascii"))
+            mono = int(raw.num_colors) == 1 and mosaic.ndim == 2
+            if mono:  # LibRaw's colour indices mean nothing here (all 6, past its four black levels)
+                colors = np.zeros(mosaic.shape, dtype=int)
+                pattern = "mono"
+            else:
+                colors = np.array(raw.raw_colors_visible)
+                pattern = bayer_pattern_string(raw.raw_pattern, raw.color_desc.decode("ascii"))
     except rawpy.LibRawError as exc:  # base class of all LibRaw errors
         raise _not_raw(path, f"{type(exc).__name__}: {exc}") from exc
     except (OSError, UnicodeDecodeError) as exc:
@@ -243,7 +301,7 @@ def load_raw(
     saturated = mosaic >= threshold
     norm = normalise_mosaic(mosaic, black_pp, white_level)
     try:
-        rgb, sat_rgb = bin_bayer(norm, pattern, saturated)
+        rgb, sat_rgb = bin_mono(norm, saturated) if mono else bin_bayer(norm, pattern, saturated)
     except ValueError as exc:
         raise _not_raw(path, str(exc)) from exc
 
@@ -257,12 +315,15 @@ def load_raw(
             )
         if saturation == "mask":
             rgb = np.where(sat_rgb, np.nan, rgb)
-    return RawImage(
+    image = RawImage(
         rgb=rgb,
         path=path,
         black_level_per_channel=black_levels,
         white_level=white_level,
         pattern=pattern,
         saturated_fraction=sat_fraction,
-        channel_offsets_px=channel_offsets_px(pattern),
+        channel_offsets_px=((0.0, 0.0),) if mono else channel_offsets_px(pattern),
     )
+    if bands is not None:
+        check_raw_bands(image, bands)
+    return image

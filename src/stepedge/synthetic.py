@@ -11,7 +11,9 @@ The camera model (:class:`CameraModel`, :func:`render_mosaic`) turns a scene
 into an RGGB raw mosaic: Gaussian defocus, vignetting, per-channel sensor gain,
 Poisson shot noise, Gaussian read noise, black level, clipping at the white
 level; :func:`write_dng` stores the mosaic as a DNG with pidng that
-:func:`stepedge.raw.load_raw` reads back.
+:func:`stepedge.raw.load_raw` reads back. A monochrome camera (``cfa="mono"``)
+samples the scene's first channel at every photosite and is stored as a
+LinearRaw DNG with one sample per pixel.
 
 Colour-checker patches are rendered with the per-channel band-averaged
 reflectances of :func:`stepedge.calibration.reference_patch_rgb` (ColorChecker
@@ -72,6 +74,9 @@ class CameraModel:
         Relative fall-off at the image corner: factor 1 - v * (r / r_corner)^2.
     blur_sigma_px : float
         Gaussian defocus, in photosites.
+    cfa : {"RGGB", "mono"}
+        Colour filter array: RGGB Bayer, or none (a monochrome sensor: every
+        photosite sees the scene's first channel with gain ``channel_gain_rgb[0]``).
     """
 
     black_level: int = 512
@@ -82,6 +87,7 @@ class CameraModel:
     read_noise_dn: float = 2.0
     vignetting: float = 0.0
     blur_sigma_px: float = 0.0
+    cfa: str = "RGGB"
 
 
 @dataclass(frozen=True)
@@ -173,19 +179,20 @@ def slab_scene(
     Inside the band of developed rows ``sample_rows_px = (y_start, y_end)`` the
     scene is the given profile per channel, ``profile_rgb[c](x_mm)`` with x_mm
     the signed distance from the edge in mm (black side negative); elsewhere
-    the bare reflector is visible. Each photosite is the mean of
+    the bare reflector is visible. The channels are as many as the profiles
+    (and the albedos). Each photosite is the mean of
     ``supersample**2`` samples of the profile.
     """
     x, y = photosite_coordinates(shape_px)
     scene = step_edge_scene(shape_px, edge, black_rgb, white_rgb)
     inside = (y >= sample_rows_px[0]) & (y < sample_rows_px[1])
     xs, ys = x[inside], y[inside]
-    acc = np.zeros((xs.size, 3))
+    acc = np.zeros((xs.size, len(profile_rgb)))
     offs = (np.arange(supersample) + 0.5) / supersample - 0.5
     for oy in offs:
         for ox in offs:
             d_mm = edge.signed_distance_px(xs + 0.5 * ox, ys + 0.5 * oy) * pixel_pitch_um / 1000.0
-            for c in range(3):
+            for c in range(len(profile_rgb)):
                 acc[:, c] += profile_rgb[c](d_mm)
     scene[inside] = acc / supersample**2
     return scene
@@ -280,11 +287,11 @@ def flat_field_scene(
 
 
 def render_mosaic(scene: np.ndarray, camera: CameraModel, rng: np.random.Generator) -> np.ndarray:
-    """Turn a photosite-resolution scene into a noisy RGGB raw mosaic.
+    """Turn a photosite-resolution scene into a noisy RGGB (or monochrome) raw mosaic.
 
     Parameters
     ----------
-    scene : ndarray, shape (H, W, 3)
+    scene : ndarray, shape (H, W, C)
         Reflectance factors on the photosite grid (H, W even).
     camera : CameraModel
     rng : numpy.random.Generator
@@ -294,11 +301,13 @@ def render_mosaic(scene: np.ndarray, camera: CameraModel, rng: np.random.Generat
     -------
     ndarray of uint16, shape (H, W)
     """
+    if camera.cfa not in ("RGGB", "mono"):
+        raise ValueError(f"camera cfa {camera.cfa!r} is not 'RGGB' or 'mono'")
     h, w, _ = scene.shape
-    img = scene.astype(np.float64)
+    img = scene.astype(np.float64)[..., :1] if camera.cfa == "mono" else scene.astype(np.float64)
     if camera.blur_sigma_px > 0:
         img = np.stack(
-            [ndimage.gaussian_filter(img[..., c], camera.blur_sigma_px, mode="nearest") for c in range(3)],
+            [ndimage.gaussian_filter(img[..., c], camera.blur_sigma_px, mode="nearest") for c in range(img.shape[2])],
             axis=-1,
         )
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
@@ -306,8 +315,9 @@ def render_mosaic(scene: np.ndarray, camera: CameraModel, rng: np.random.Generat
     r2 = ((xx - cx) ** 2 + (yy - cy) ** 2) / (cx**2 + cy**2)
     vig = 1.0 - camera.vignetting * r2
     # RGGB: R at (0,0), G at (0,1) and (1,0), B at (1,1)
-    chan = np.empty((h, w), dtype=int)
-    chan[0::2, 0::2], chan[0::2, 1::2], chan[1::2, 0::2], chan[1::2, 1::2] = 0, 1, 1, 2
+    chan = np.zeros((h, w), dtype=int)
+    if camera.cfa == "RGGB":
+        chan[0::2, 0::2], chan[0::2, 1::2], chan[1::2, 0::2], chan[1::2, 1::2] = 0, 1, 1, 2
     site = np.take_along_axis(img, chan[..., None], axis=2)[..., 0]
     gain = np.asarray(camera.channel_gain_rgb, float)[chan]
     signal_dn = np.clip(camera.exposure_dn * gain * site * vig, 0, None)
@@ -318,10 +328,13 @@ def render_mosaic(scene: np.ndarray, camera: CameraModel, rng: np.random.Generat
 
 
 def write_dng(path: str | Path, mosaic: np.ndarray, camera: CameraModel) -> Path:
-    """Write an RGGB uint16 mosaic as an uncompressed DNG (pidng).
+    """Write an RGGB (or, for ``camera.cfa == "mono"``, monochrome) uint16 mosaic as an uncompressed
+    DNG (pidng).
 
     The black and white levels of ``camera`` are stored in the BlackLevel and
-    WhiteLevel tags; colour matrices are identity (camera RGB).
+    WhiteLevel tags; colour matrices are identity (camera RGB). A monochrome
+    mosaic is stored as LinearRaw with one sample per pixel and no CFA tags
+    (LibRaw reads neither a BlackIsZero DNG nor an image under 22 pixels a side).
     """
     from pidng.core import RAW2DNG, DNGTags, Tag
     from pidng.defs import (
@@ -343,16 +356,23 @@ def write_dng(path: str | Path, mosaic: np.ndarray, camera: CameraModel) -> Path
     t.set(Tag.TileWidth, w)
     t.set(Tag.TileLength, h)
     t.set(Tag.Orientation, Orientation.Horizontal)
-    t.set(Tag.PhotometricInterpretation, PhotometricInterpretation.Color_Filter_Array)
     t.set(Tag.SamplesPerPixel, 1)
     t.set(Tag.BitsPerSample, 16)
-    t.set(Tag.CFARepeatPatternDim, [2, 2])
-    t.set(Tag.CFAPattern, CFAPattern.RGGB)
+    if camera.cfa == "mono":
+        t.set(Tag.PhotometricInterpretation, PhotometricInterpretation.Linear_Raw)
+    else:
+        t.set(Tag.PhotometricInterpretation, PhotometricInterpretation.Color_Filter_Array)
+        t.set(Tag.CFARepeatPatternDim, [2, 2])
+        t.set(Tag.CFAPattern, CFAPattern.RGGB)
     t.set(Tag.BlackLevel, int(camera.black_level))
     t.set(Tag.WhiteLevel, int(camera.white_level))
-    t.set(Tag.ColorMatrix1, [[1, 1], [0, 1], [0, 1], [0, 1], [1, 1], [0, 1], [0, 1], [0, 1], [1, 1]])
+    if camera.cfa == "mono":
+        t.set(Tag.ColorMatrix1, [[1, 1], [1, 1], [1, 1]])
+        t.set(Tag.AsShotNeutral, [[1, 1]])
+    else:
+        t.set(Tag.ColorMatrix1, [[1, 1], [0, 1], [0, 1], [0, 1], [1, 1], [0, 1], [0, 1], [0, 1], [1, 1]])
+        t.set(Tag.AsShotNeutral, [[1, 1], [1, 1], [1, 1]])
     t.set(Tag.CalibrationIlluminant1, CalibrationIlluminant.D65)
-    t.set(Tag.AsShotNeutral, [[1, 1], [1, 1], [1, 1]])
     t.set(Tag.BaselineExposure, [[0, 100]])
     t.set(Tag.Make, "stepedge")
     t.set(Tag.Model, "synthetic")

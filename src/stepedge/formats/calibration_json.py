@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 from scipy import ndimage
@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from stepedge.calibration import Calibration, FlatField
 
 __all__ = ["calibration_to_dict", "write_calibration_json", "read_calibration_json", "reflectance_scale",
-           "reflector_albedos", "write_flat_field_npz", "read_flat_field_npz"]
+           "reflector_albedos", "calibration_channels", "write_flat_field_npz", "read_flat_field_npz"]
 
 
 def _r(v: Any, nd: int = 6) -> Any:
@@ -27,19 +27,28 @@ def _r(v: Any, nd: int = 6) -> Any:
 
 
 def calibration_to_dict(cal: "Calibration") -> dict[str, Any]:
-    """JSON-serialisable layout of a calibration (schema ``stepedge.calibration/1``)."""
+    """JSON-serialisable layout of a calibration (schema ``stepedge.calibration/1``): every per-channel
+    value in the order of ``channels`` (the camera's R, G, B, or the configured bands, whose reference
+    weights ``reference.bands`` gives instead of ``camera_sensitivities``)."""
     wp = np.asarray(cal.white_point_rgb)
     ff = cal.flat_field
+    channels = list(cal.channels)
+    reference: dict[str, Any] = {"checker": cal.reference_checker}
+    if cal.bands is None:
+        reference["camera_sensitivities"] = cal.config.camera_sensitivities
+    else:
+        reference["bands"] = [{"name": b.name, "wavelength_nm": b.wavelength_nm, "fwhm_nm": b.fwhm_nm,
+                               "weight": "gaussian x illuminant"} for b in cal.bands]
+    reference["illuminant"] = cal.config.illuminant
+    reference["neutral_patches"] = list(cal.neutral_patch_names)
+    white_point: dict[str, Any] = {"rgb": _r(wp)}
+    if cal.bands is None:
+        white_point.update({"rgb_over_g": _r(wp / wp[1]), "chromaticity_rg": _r(wp[:2] / wp.sum())})
     return {
         "schema": "stepedge.calibration/1",
-        "channels": ["R", "G", "B"],
+        "channels": channels,
         "sources": dict(cal.sources),
-        "reference": {
-            "checker": cal.reference_checker,
-            "camera_sensitivities": cal.config.camera_sensitivities,
-            "illuminant": cal.config.illuminant,
-            "neutral_patches": list(cal.neutral_patch_names),
-        },
+        "reference": reference,
         "pixel_pitch_um": _r(cal.pitch.pixel_pitch_um),
         "pitch": {
             "square_mm": cal.square_mm,
@@ -65,17 +74,13 @@ def calibration_to_dict(cal: "Calibration") -> dict[str, Any]:
                 "r_squared": _r(f.r_squared, 8),
                 "worst_deviation": _r(f.worst_deviation),
             }
-            for name, f in zip("RGB", cal.linearity, strict=True)
+            for name, f in zip(channels, cal.linearity, strict=True)
         },
         "neutral_patches": {
             "reference_rgb": _r(cal.neutral_reference_rgb),
             "measured_rgb": _r(cal.neutral_measured_rgb),
         },
-        "white_point": {
-            "rgb": _r(wp),
-            "rgb_over_g": _r(wp / wp[1]),
-            "chromaticity_rg": _r(wp[:2] / wp.sum()),
-        },
+        "white_point": white_point,
         "flat_field": {
             "source": ff.source,
             "region_px": [ff.region.x0, ff.region.y0, ff.region.x1, ff.region.y1],
@@ -113,9 +118,9 @@ def read_calibration_json(path: str | Path) -> dict[str, Any]:
 def write_flat_field_npz(path: str | Path, ff: "FlatField", step_px: int = 4) -> None:
     """Store the (smooth) relative map block-averaged by ``step_px`` (float32)."""
     path = Path(path)
-    h, w, _ = ff.relative.shape
+    h, w, nc = ff.relative.shape
     hh, ww = (h // step_px) * step_px, (w // step_px) * step_px
-    small = ff.relative[:hh, :ww].reshape(hh // step_px, step_px, ww // step_px, step_px, 3).mean(axis=(1, 3))
+    small = ff.relative[:hh, :ww].reshape(hh // step_px, step_px, ww // step_px, step_px, nc).mean(axis=(1, 3))
     np.savez_compressed(
         path,
         relative_small=small.astype(np.float32),
@@ -126,30 +131,46 @@ def write_flat_field_npz(path: str | Path, ff: "FlatField", step_px: int = 4) ->
 
 
 def read_flat_field_npz(path: str | Path) -> np.ndarray:
-    """Full-resolution relative map (H, W, 3) from :func:`write_flat_field_npz`."""
+    """Full-resolution relative map (H, W, channels) from :func:`write_flat_field_npz`."""
     with np.load(Path(path)) as z:
         small, step, (h, w) = z["relative_small"].astype(float), int(z["step_px"]), z["shape"]
     yy, xx = np.mgrid[0:h, 0:w].astype(float)
     coords = [(yy - (step - 1) / 2) / step, (xx - (step - 1) / 2) / step]
     return np.stack(
-        [ndimage.map_coordinates(small[..., c], coords, order=1, mode="nearest") for c in range(3)], axis=-1
+        [ndimage.map_coordinates(small[..., c], coords, order=1, mode="nearest") for c in range(small.shape[2])],
+        axis=-1
     )
 
 
-def reflectance_scale(calibration: Mapping[str, Any]) -> ReflectanceScale:
-    """The pixel footprint and neutral-patch line of a calibration JSON dict."""
+def calibration_channels(calibration: Mapping[str, Any], bands: Sequence[str] | None = None) -> tuple[str, ...]:
+    """The channels of a calibration JSON dict, checked to be ``bands`` when given."""
+    channels = tuple(calibration.get("channels", ("R", "G", "B")))
+    if bands is not None and channels != tuple(bands):
+        raise ValueError(f"the calibration measured the channels {list(channels)}, but bands is {list(bands)}: "
+                         "rerun the calibration with these bands")
+    return channels
+
+
+def reflectance_scale(calibration: Mapping[str, Any], bands: Sequence[str] | None = None) -> ReflectanceScale:
+    """The pixel footprint and neutral-patch line of a calibration JSON dict (per channel, checked to be
+    ``bands`` when given)."""
     lin = calibration["linearity"]
+    channels = calibration_channels(calibration, bands)
     return ReflectanceScale(pixel_pitch_um=float(calibration["pixel_pitch_um"]),
-                            gains_rgb=tuple(float(lin[c]["gain"]) for c in "RGB"),
-                            offsets_rgb=tuple(float(lin[c]["offset"]) for c in "RGB"))
+                            gains_rgb=tuple(float(lin[c]["gain"]) for c in channels),
+                            offsets_rgb=tuple(float(lin[c]["offset"]) for c in channels))
 
 
-def reflector_albedos(calibration: Mapping[str, Any]) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """(white_rgb, black_rgb) of a calibration JSON dict, checked to be three albedos in [0, 1] each."""
+def reflector_albedos(calibration: Mapping[str, Any],
+                      bands: Sequence[str] | None = None) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(white_rgb, black_rgb) of a calibration JSON dict, checked to be one albedo in [0, 1] per channel
+    (and the channels ``bands`` when given)."""
+    channels = calibration_channels(calibration, bands)
     refl = calibration["reflector"]
     white = tuple(float(v) for v in refl["white_rgb"])
     black = tuple(float(v) for v in refl["black_rgb"])
     for name, rgb in (("white_rgb", white), ("black_rgb", black)):
-        if len(rgb) != 3 or not all(0.0 <= v <= 1.0 for v in rgb):
-            raise ValueError(f"calibration reflector.{name} must be three albedos in [0, 1], got {rgb}")
+        if len(rgb) != len(channels) or not all(0.0 <= v <= 1.0 for v in rgb):
+            raise ValueError(f"calibration reflector.{name} must be {len(channels)} albedos in [0, 1] (channels "
+                             f"{list(channels)}), got {rgb}")
     return white, black

@@ -6,7 +6,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any, Mapping
 
-from stepedge.config import Config, load_config
+from stepedge.config import Config, band_names, load_config
 from stepedge.formats.calibration_json import read_calibration_json, reflector_albedos
 
 __all__ = ["effective_config"]
@@ -19,5 +19,5 @@ def effective_config(data: Mapping[str, Any], calibration_json: str | Path | Non
         return config
     if calibration_json is None:
         raise ValueError("setup.reflector.albedo_source is 'calibration' but no calibration JSON was given")
-    white, black = reflector_albedos(read_calibration_json(calibration_json))
+    white, black = reflector_albedos(read_calibration_json(calibration_json), band_names(config.bands))
     return dataclasses.replace(config, setup=config.setup.replace_reflector(white_rgb=white, black_rgb=black))

@@ -53,7 +53,7 @@ def extract_material_stage(config_data: Mapping[str, Any], material: str, calibr
             sheet = load_sample_sheet(config.samples_path, config.materials)
             if calibration_json is None:
                 raise ValueError("raw captures need a calibration (calibration_sheet)")
-            scale = reflectance_scale(read_calibration_json(calibration_json))
+            scale = reflectance_scale(read_calibration_json(calibration_json), bands)
             flat = read_flat_field_npz(flat_field_npz) if flat_field_npz else None
         samples = [(m, t) for m, t in sheet.samples() if m == material]
         if not samples:
@@ -73,13 +73,13 @@ def extract_material_stage(config_data: Mapping[str, Any], material: str, calibr
                                                       pixel_pitch_um=float("nan"), source=str(row.path)))
                 else:
                     prof = extract_profile_from_file(row.path, scale=scale, record=rec, settings=config.profile,
-                                                     flat_relative=flat)
+                                                     flat_relative=flat, bands=bands)
                     check_profile_levels(prof.rgb, rec, source=f"{sheet.path}: row {row.line}: {row.path}")
                     if prof.edge is not None and prof.edge.polarity < 0:
                         log.info("%s: the dark side is at larger image x; the crop is mirrored so that it lies "
                                  "at x < 0", row.path)
                     save_figure(figure_profile_qa(prof, title=f"{material}, t = {t:g} mm, capture {row.capture} "
-                                                              f"({Path(row.path).name})"),
+                                                              f"({Path(row.path).name})", channels=bands),
                                 qa_tmp / f"t{t:g}mm_capture-{row.capture}.png", dpi=80)
                     extracted.append(prof)
             agreement = check_capture_agreement(extracted, config.profile.capture_agreement,

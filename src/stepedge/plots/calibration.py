@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from stepedge.plots.common import CHANNEL_COLOURS, pyplot
+from stepedge.plots.common import channel_colour, pyplot
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -21,14 +21,16 @@ def figure_linearity(calibration: dict) -> "Figure":
     ref = np.asarray(calibration["neutral_patches"]["reference_rgb"], float)
     meas = np.asarray(calibration["neutral_patches"]["measured_rgb"], float)
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(8, 3.2))
-    for c, name in enumerate("RGB"):
+    channels = calibration["channels"]
+    for c, name in enumerate(channels):
+        col = channel_colour(c, len(channels))
         lin = calibration["linearity"][name]
         x = np.linspace(0, ref[:, c].max() * 1.05, 10)
-        ax0.plot(ref[:, c], meas[:, c], "o", color=CHANNEL_COLOURS[c], ms=4)
-        ax0.plot(x, lin["gain"] * x + lin["offset"], color=CHANNEL_COLOURS[c], lw=0.8,
+        ax0.plot(ref[:, c], meas[:, c], "o", color=col, ms=4)
+        ax0.plot(x, lin["gain"] * x + lin["offset"], color=col, lw=0.8,
                  label=f"{name}: gain {lin['gain']:.3f}, R2 {lin['r_squared']:.5f}")
         resid = (meas[:, c] - lin["offset"]) / lin["gain"] - ref[:, c]
-        ax1.plot(ref[:, c], resid, "o-", color=CHANNEL_COLOURS[c], ms=4, lw=0.8,
+        ax1.plot(ref[:, c], resid, "o-", color=col, ms=4, lw=0.8,
                  label=f"{name}: worst {lin['worst_deviation']:.4f}")
     ax0.set(xlabel="reference reflectance", ylabel="measured (linear raw)", title="neutral patches")
     ax1.axhline(0, color="k", lw=0.5)
@@ -44,8 +46,9 @@ def figure_flat_field(relative: np.ndarray, calibration: dict) -> "Figure":
     plt = pyplot()
     ff = calibration["flat_field"]
     x0, y0, x1, y1 = ff["region_px"]
-    fig, axes = plt.subplots(2, 3, figsize=(10, 6))
-    for c, name in enumerate("RGB"):
+    channels = calibration["channels"]
+    fig, axes = plt.subplots(2, len(channels), figsize=(max(4.0, 10 * len(channels) / 3), 6), squeeze=False)
+    for c, name in enumerate(channels):
         img = relative[..., c]
         ax = axes[0, c]
         im = ax.imshow(img, cmap="viridis")

@@ -7,19 +7,23 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from stepedge.plots.common import CHANNEL_COLOURS, pyplot
+from stepedge.plots.common import channel_colour, pyplot
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
+
+    from collections.abc import Sequence
 
     from stepedge.profile import ExtractedProfile
 
 __all__ = ["figure_profile_qa"]
 
 
-def figure_profile_qa(profile: "ExtractedProfile", title: str | None = None) -> "Figure":
+def figure_profile_qa(profile: "ExtractedProfile", title: str | None = None,
+                      channels: "Sequence[str]" = ("R", "G", "B")) -> "Figure":
     """QA figure of one capture: the rectified crop with the edge line, and the profile per channel with
-    +-2 standard errors. The crop is shown with a display gamma (1/2.2) only for visibility."""
+    +-2 standard errors. The crop is shown with a display gamma (1/2.2) only for visibility (in grey
+    unless it has three channels)."""
     plt = pyplot()
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4))
     if profile.crop is not None:
@@ -27,13 +31,17 @@ def figure_profile_qa(profile: "ExtractedProfile", title: str | None = None) -> 
         scale = profile.pixel_pitch_um / 1000.0
         extent = (c.u_px[0] * scale, c.u_px[-1] * scale, c.v_px[-1] * scale, c.v_px[0] * scale)
         disp = np.clip(np.nan_to_num(c.rgb), 0, 1) ** (1 / 2.2)
-        ax0.imshow(disp, extent=extent, interpolation="nearest")
+        if disp.shape[2] != 3:
+            disp = disp.mean(axis=2)
+        ax0.imshow(disp, extent=extent, interpolation="nearest", cmap="gray", vmin=0, vmax=1)
         ax0.axvline(0.0, color="cyan", lw=1)
         ax0.set_xlabel("across edge [mm]")
         ax0.set_ylabel("along edge [mm]")
         ax0.set_title(f"edge {profile.edge.angle_deg:+.2f} deg" if profile.edge is not None else "")
-    for k, col in enumerate(CHANNEL_COLOURS):
-        ax1.plot(profile.x_mm, profile.rgb[:, k], color=col, label="RGB"[k])
+    n = profile.rgb.shape[1]
+    for k, name in enumerate(channels):
+        col = channel_colour(k, n)
+        ax1.plot(profile.x_mm, profile.rgb[:, k], color=col, label=name)
         ax1.fill_between(profile.x_mm, profile.rgb[:, k] - 2 * profile.se_rgb[:, k],
                          profile.rgb[:, k] + 2 * profile.se_rgb[:, k], color=col, alpha=0.2)
     ax1.axvline(0.0, color="k", lw=0.5)
