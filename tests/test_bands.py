@@ -57,11 +57,14 @@ def test_bad_bands_are_refused_naming_the_key(change, message):
 
 @pytest.mark.parametrize("change, message", [
     ({"render": {"integrator": "volpath"}}, "render.integrator: 'volpath' renders three bands"),
-    ({"setup": {"reflector": {"albedo_source": "calibration"}}, "calibration_sheet": "SHEET"},
-     "setup.reflector.albedo_source: 'calibration' measures the camera's bands"),
-    ({"samples": "SHEET", "sample_input": "raw"}, "raw photographs give the camera's bands"),
+    ({"setup": {"reflector": {"albedo_source": "calibration"}}, "calibration_sheet": "SHEET", "bands": ["a", "b", "c", "d"]},
+     r"bands.0.wavelength_nm: band 'a' has no wavelength"),
+    ({"samples": "SHEET", "sample_input": "raw", "bands": ["a", "b", "c", "d"]}, r"bands.0.wavelength_nm"),
 ])
 def test_what_the_bands_allow_of_the_rest(tmp_path, change, message):
+    """Volpath renders three bands; a calibrated band other than R, G, B needs its wavelength (with it,
+    raw captures and calibrated albedos of any bands pass: the sheets give one raw per band,
+    tests/test_raw_bands.py)."""
     sheet = tmp_path / "sheet.tsv"
     sheet.write_text("material\tthickness_mm\tcapture\tpath\n")
     data = copy.deepcopy(FOUR)
@@ -76,6 +79,8 @@ def test_what_the_bands_allow_of_the_rest(tmp_path, change, message):
     with pytest.raises(ConfigError, match=message):
         check_band_usage(cfg)
     check_band_usage(load_config(FOUR))  # the fast renderer with profile input and configured albedos
+    if "render" not in change:  # the same with the bands' wavelengths
+        check_band_usage(load_config({**data, "bands": BANDS}))
 
 
 def test_rule_params_carry_the_bands_and_their_albedos():

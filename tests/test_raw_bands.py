@@ -27,7 +27,7 @@ BIN = Path(sys.executable).parent
 CONFIG = "run.yaml"
 BAND = {"name": "g550", "wavelength_nm": 550.0}
 WHITE, BLACK = 0.96, 0.03
-#: the synthetic slab: the middle record of a 3 x 3 grid (mu 3/mm, alpha 0.85, g 0.4), at both thicknesses
+#: the synthetic slab: an inner record of a 3 x 4 grid (mu 3/mm, alpha 0.85, g 0.4), at both thicknesses
 TRUTH_MU, TRUTH_ALPHA, TRUTH_G = 3.0, 0.85, 0.4
 SHAPE = (300, 280)
 PITCH_UM = 50.0
@@ -119,16 +119,18 @@ def test_the_narrow_band_reference_is_the_checker_spectrum_near_the_wavelength()
     assert reference_patch_rgb().shape == (24, 3)
 
 
-def _calibration_images(d: Path, band: Band, camera: sy.CameraModel, seed: int = 5) -> dict[str, Path]:
+def _calibration_images(d: Path, band: Band, camera: sy.CameraModel, seed: int = 5, white: float = WHITE,
+                        black: float = BLACK, suffix: str = "") -> dict[str, Path]:
+    """The colour checker (its band's reference), the flat field and the bare reflector of one band."""
     rng = np.random.default_rng(seed)
     corners = sy.default_checker_corners(SHAPE)
     scenes = {
         "colour_checker": sy.colour_checker_scene(SHAPE, corners, patch_rgb=reference_patch_bands([band]),
                                                   surround_rgb=(0.03,)),
         "flat_field": sy.flat_field_scene(SHAPE, 0.85),
-        "reflector": sy.checkerboard_scene(SHAPE, PITCH_UM, 3.0, (BLACK,), (WHITE,), angle_deg=0.3),
+        "reflector": sy.checkerboard_scene(SHAPE, PITCH_UM, 3.0, (black,), (white,), angle_deg=0.3),
     }
-    return {k: sy.capture_to_dng(d / f"{k}.dng", s, camera, rng) for k, s in scenes.items()}
+    return {k: sy.capture_to_dng(d / f"{k}{suffix}.dng", s, camera, rng) for k, s in scenes.items()}
 
 
 def test_a_monochrome_camera_is_calibrated_in_its_band(tmp_path):
@@ -177,43 +179,26 @@ def _mono_config(**over: Any) -> dict[str, Any]:
     base.update({"bands": [dict(BAND)], "samples": "config/samples.tsv", "calibration_sheet": "config/calibration.yaml",
                  "sample_input": "raw", "materials": ["Cyan"]})
     base["setup"]["reflector"].update({"white_rgb": [WHITE], "black_rgb": [BLACK]})
-    base["grid"].update({"mu_per_mm": [1.5, 3.0, 6.0], "alpha": [0.6, 0.85, 0.95]})
+    base["grid"].update({"mu_per_mm": [1.5, 3.0, 6.0], "alpha": [0.6, 0.85, 0.95, 0.99]})
     base["setup"]["record"]["pixels"] = 100
     base["fit"] = {"g": {"mode": "fixed", "value": TRUTH_G}}
     return merged(base, over)
 
 
-TWO = [{"name": "a", "wavelength_nm": 500.0}, {"name": "b", "wavelength_nm": 600.0}]
-
-
-@pytest.mark.parametrize("bands, reflector, message", [
-    (["mono"], {}, r"bands\.0\.wavelength_nm: band 'mono' has no wavelength"),
-    ([dict(BAND), {"name": "mono"}], {"white_rgb": [0.9, 0.9], "black_rgb": [0.03, 0.03]},
-     r"bands: \['g550', 'mono'\] with sample_input 'raw': colour raw photographs give the camera's bands"),
-], ids=["no wavelength", "two bands"])
-def test_raw_input_takes_one_band_with_its_wavelength(tmp_path, bands, reflector, message):
+@pytest.mark.parametrize("over", [{}, {"sample_input": "profiles", "samples": None,
+                                       "setup": {"reflector": {"albedo_source": "calibration"}}}],
+                         ids=["raw input", "calibrated albedos"])
+def test_a_calibrated_band_needs_its_wavelength(tmp_path, over):
     sheet = tmp_path / "s.tsv"
     sheet.write_text("material\tthickness_mm\tcapture\tpath\n")
-    data = _mono_config(samples=str(sheet), calibration_sheet=str(sheet), setup={"reflector": reflector})
-    data["bands"] = bands
-    with pytest.raises(ConfigError, match=message):
+    data = _mono_config(samples=str(sheet), calibration_sheet=str(sheet))
+    data = merged(data, over)
+    data["bands"] = [dict(BAND), {"name": "mono"}]
+    data["setup"]["reflector"].update({"white_rgb": [0.9, 0.9], "black_rgb": [0.03, 0.03]})
+    with pytest.raises(ConfigError, match=r"bands\.1\.wavelength_nm: band 'mono' has no wavelength"):
         check_band_usage(load_config(data))
-
-
-def test_calibrated_albedos_of_several_bands_other_than_rgb_are_refused(tmp_path):
-    sheet = tmp_path / "s.tsv"
-    sheet.write_text("material\tthickness_mm\tcapture\tpath\n")
-    data = _mono_config(samples=None, sample_input="profiles", calibration_sheet=str(sheet),
-                        setup={"reflector": {"albedo_source": "calibration", "white_rgb": [0.9, 0.9],
-                                             "black_rgb": [0.03, 0.03]}})
-    data["bands"] = TWO
-    with pytest.raises(ConfigError, match=r"setup\.reflector\.albedo_source: 'calibration' measures the camera's "
-                                          r"bands \['R', 'G', 'B'\], or one band with a monochrome camera"):
-        check_band_usage(load_config(data))
-    data["bands"] = [{"name": "mono"}]
-    data["setup"]["reflector"].update({"white_rgb": [0.9], "black_rgb": [0.03]})
-    with pytest.raises(ConfigError, match=r"bands\.0\.wavelength_nm"):
-        check_band_usage(load_config(data))
+    data["bands"][1] = {"name": "mono", "wavelength_nm": 620.0}
+    check_band_usage(load_config(data))  # several bands: the sheets give one raw per band
 
 
 def test_one_band_with_its_wavelength_is_allowed_with_raw_input_and_calibrated_albedos(tmp_path):
@@ -275,7 +260,10 @@ def mono_workflow(dest: Path, data: dict[str, Any]) -> tuple[Path, dict[float, n
 @pytest.fixture(scope="module")
 def mono_run(tmp_path_factory) -> tuple[Path, dict[float, np.ndarray]]:
     """The mono workflow run to the material's fit."""
-    work, truth = mono_workflow(tmp_path_factory.mktemp("mono") / "w", _mono_config())
+    return _run_to_fit(*mono_workflow(tmp_path_factory.mktemp("mono") / "w", _mono_config()))
+
+
+def _run_to_fit(work: Path, truth: dict[float, np.ndarray]) -> tuple[Path, dict[float, np.ndarray]]:
     res = _run(work, "results/materials/Cyan/fit.json", "--cores", "2", "--configfile", CONFIG)
     assert res.returncode == 0, (res.stdout + res.stderr)[-4000:]
     return work, truth
@@ -302,7 +290,7 @@ def test_a_one_band_measurement_from_monochrome_raws_recovers_the_truth(mono_run
     result = read_results_json(work / "results/materials/Cyan/fit.json")
     (fit,) = result.constrained
     assert fit.channel == "g550"
-    # of the grid's nine media, the truth's record fits best, and the truth lies in the intervals
+    # of the grid's twelve media, the truth's record fits best, and the truth lies in the intervals
     assert (fit.medium.mu_per_mm, fit.medium.alpha) == pytest.approx((TRUTH_MU, TRUTH_ALPHA))
     iv = fit.uncertainty.intervals
     assert iv["mu_per_mm"].lo <= TRUTH_MU <= iv["mu_per_mm"].hi and iv["alpha"].lo <= TRUTH_ALPHA <= iv["alpha"].hi
@@ -315,22 +303,30 @@ def _error_line(out: str) -> str:
     raise AssertionError(f"no stepedge error line in:\n{out[-4000:]}")
 
 
-def test_a_colour_raw_for_one_band_and_monochrome_raws_for_three_are_refused_naming_the_file(mono_run, tmp_path):
+def _with_a_colour_raw(run: Path, work: Path, replaced: str) -> str:
+    """A copy of a finished run whose sample sheet has a colour raw in place of ``replaced``, its
+    profiles made again: the first error line (the job refused, leaving no profiles)."""
     import shutil
 
-    work = tmp_path / "w"
-    shutil.copytree(mono_run[0], work, symlinks=True)
+    shutil.copytree(run, work, symlinks=True)
     shutil.rmtree(work / "results" / "materials")
     bayer = sy.capture_to_dng(work / "raw" / "colour.dng", sy.flat_field_scene(SHAPE, 0.5), BAYER,
                               np.random.default_rng(4))
     sheet = work / "config" / "samples.tsv"
-    sheet.write_text(sheet.read_text().replace("../raw/Cyan_t0.5mm_2.dng", f"../raw/{bayer.name}"))
+    sheet.write_text(sheet.read_text().replace(f"../raw/{replaced}", f"../raw/{bayer.name}"))
     res = _run(work, "results/materials/Cyan/profiles.csv", "--cores", "1", "--configfile", CONFIG)
     out = res.stdout + res.stderr
     assert res.returncode != 0 and "Traceback" not in out, out[-4000:]
-    line = _error_line(out)
-    assert "colour.dng: a colour raw (RGGB Bayer) gives the camera's 3 bands R, G, B, but bands has 1" in line, line
     assert not (work / "results" / "materials" / "Cyan").exists()
+    return _error_line(out)
+
+
+def test_a_colour_raw_for_one_band_and_monochrome_raws_for_three_are_refused_naming_the_file(mono_run, tmp_path):
+    import shutil
+
+    work = tmp_path / "w"
+    line = _with_a_colour_raw(mono_run[0], work, "Cyan_t0.5mm_2.dng")
+    assert "colour.dng: a colour raw (RGGB Bayer) gives the camera's 3 bands R, G, B, but bands has 1" in line, line
     # the camera's three bands from the monochrome calibration: refused at the colour checker
     data = yaml.safe_load((work / CONFIG).read_text())
     del data["bands"]
@@ -343,3 +339,261 @@ def test_a_colour_raw_for_one_band_and_monochrome_raws_for_three_are_refused_nam
     line = _error_line(out)
     assert "colour_checker.dng: a monochrome raw gives one band, but bands has 3: ['R', 'G', 'B']" in line, line
     assert not (work / "results" / "calibration").exists()
+
+
+# ----------------------------------------------------------------------------------------------------
+# one monochrome raw per band: the sheets' band column
+
+
+@dataclasses.dataclass(frozen=True)
+class BandSpec:
+    """A band of the per-band measurement: its filter's camera gain, reflector and truth medium."""
+
+    name: str
+    wavelength_nm: float
+    gain: float
+    white: float
+    black: float
+    mu_per_mm: float
+    alpha: float
+
+
+SPECS = (BandSpec("b500", 500.0, 0.8, 0.96, 0.03, 3.0, 0.85), BandSpec("b620", 620.0, 0.5, 0.93, 0.04, 3.0, 0.95))
+
+
+def _bands_config(specs: tuple[BandSpec, ...]) -> dict[str, Any]:
+    data = _mono_config()
+    data["bands"] = [{"name": b.name, "wavelength_nm": b.wavelength_nm} for b in specs]
+    # the truth is rendered with these albedos; the dictionary takes the calibrated ones
+    data["setup"]["reflector"].update({"white_rgb": [b.white for b in specs], "black_rgb": [b.black for b in specs],
+                                       "albedo_source": "calibration"})
+    return data
+
+
+def _band_truth(cfg, specs: tuple[BandSpec, ...]) -> dict[float, np.ndarray]:
+    """Per thickness (pixel, band): band c at its own medium, with its own reflector albedos."""
+    from stepedge.fastpath import FastRenderer
+    from stepedge.seeds import set_seed
+
+    settings = dataclasses.replace(cfg.render, paths_per_set=4 * cfg.render.paths_per_set)
+    renderer = FastRenderer(cfg.setup, settings, sorted({b.alpha for b in specs}))
+    out = {}
+    for t in cfg.grid.t_mm:
+        cols = []
+        for c, b in enumerate(specs):
+            res = renderer.render_set(t_mm=t, g=TRUTH_G, mu_per_mm=b.mu_per_mm,
+                                      seed=set_seed(992, t_mm=t, g=TRUTH_G, mu_per_mm=b.mu_per_mm))
+            cols.append(res.mean[renderer.alphas.index(b.alpha), c])
+        out[t] = np.stack(cols, axis=1)
+    return out
+
+
+def band_workflow(dest: Path, specs: tuple[BandSpec, ...] = SPECS) -> tuple[Path, dict[float, np.ndarray]]:
+    """A workflow copy whose sample sheet has one monochrome raw per band of every capture (a band column)
+    and whose calibration sheet gives every image per band; each band's camera has its filter's gain."""
+    work = copy_workflow(dest)
+    data = _bands_config(specs)
+    cfg = load_config(merged(data, {"samples": None, "calibration_sheet": None,
+                                    "setup": {"reflector": {"albedo_source": "config"}}}))
+    truth = _band_truth(cfg, specs)
+    x_mm = np.array(cfg.setup.record.x_mm())
+    d = work / "raw"
+    d.mkdir()
+    cal: dict[str, dict[str, str]] = {"colour_checker": {}, "flat_field": {}, "reflector": {}}
+    for c, b in enumerate(specs):
+        camera = dataclasses.replace(MONO, channel_gain_rgb=(b.gain,) * 3)
+        for k, p in _calibration_images(d, cfg.bands[c], camera, seed=5 + c, white=b.white, black=b.black,
+                                        suffix=f"_{b.name}").items():
+            cal[k][b.name] = f"../raw/{p.name}"
+    corners = sy.default_checker_corners(SHAPE)
+    (work / "config" / "calibration.yaml").write_text(yaml.safe_dump({
+        **cal, "square_mm": 3.0, "checker_corners_px": [[float(v) for v in c] for c in corners]}))
+    rng = np.random.default_rng(13)
+    rows = []
+    for t, prof in truth.items():
+        for k, angle in enumerate((0.6, -0.4)):
+            for c, b in enumerate(specs):  # the filter wheel turned: the edge the same, the noise new
+                fn = (lambda p: lambda dd: np.interp(dd, x_mm, p, left=p[0], right=p[-1]))(prof[:, c])
+                edge = sy.EdgeGeometry(SHAPE[1] / 2 + 0.37 + 0.5 * k, SHAPE[0] / 2, angle)
+                scene = sy.slab_scene(SHAPE, edge, PITCH_UM, [fn], SAMPLE_ROWS, (b.black,), (b.white,))
+                camera = dataclasses.replace(MONO, channel_gain_rgb=(b.gain,) * 3)
+                p = sy.capture_to_dng(d / f"Cyan_t{t:g}mm_{k + 1}_{b.name}.dng", scene, camera, rng)
+                rows.append(f"Cyan\t{t:g}\t{k + 1}\t{b.name}\t../raw/{p.name}")
+    (work / "config" / "samples.tsv").write_text("material\tthickness_mm\tcapture\tband\tpath\n" + "\n".join(rows)
+                                                 + "\n")
+    (work / CONFIG).write_text(yaml.safe_dump(data))
+    return work, truth
+
+
+@pytest.fixture(scope="module")
+def band_run(tmp_path_factory) -> tuple[Path, dict[float, np.ndarray]]:
+    return _run_to_fit(*band_workflow(tmp_path_factory.mktemp("bands") / "w"))
+
+
+def test_one_raw_per_band_gives_a_multi_band_measurement_of_the_truth(band_run):
+    from stepedge.formats.profiles_csv import read_profiles_csv
+    from stepedge.formats.results_json import read_results_json
+
+    work, truth = band_run
+    cal = json.loads((work / "results/calibration/calibration.json").read_text())
+    assert cal["channels"] == [b.name for b in SPECS]
+    for b in SPECS:  # each band's own filter gain and reflector, from its own images
+        gain = MONO.exposure_dn * b.gain / (MONO.white_level - MONO.black_level)
+        assert cal["linearity"][b.name]["gain"] == pytest.approx(gain, rel=0.01)
+    assert cal["reflector"]["white_rgb"] == pytest.approx([b.white for b in SPECS], abs=0.01)
+    assert cal["reflector"]["black_rgb"] == pytest.approx([b.black for b in SPECS], abs=0.005)
+    store = json.loads((work / "results/dictionary/dictionary.zarr/zarr.json").read_text())["attributes"]
+    assert store["channels"] == [b.name for b in SPECS]  # rendered with the calibrated albedos, per band
+    assert store["reflector_white_rgb"] == cal["reflector"]["white_rgb"]
+    assert store["reflector_black_rgb"] == cal["reflector"]["black_rgb"]
+    measured = read_profiles_csv(work / "results/materials/Cyan/profiles.csv", "Cyan")
+    assert measured.channel == tuple(b.name for b in SPECS)
+    away = np.abs(measured.x_mm) > 0.3
+    for k, t in enumerate(measured.thickness_mm):
+        for c in range(len(SPECS)):
+            ratio = measured.profiles[k, c][away] / truth[t][away, c]
+            assert abs(ratio.mean() - 1) < 0.002 and np.abs(ratio - 1).max() < 0.01, (t, c, ratio.mean())
+    result = read_results_json(work / "results/materials/Cyan/fit.json")
+    assert [f.channel for f in result.constrained] == [b.name for b in SPECS]
+    for f, b in zip(result.constrained, SPECS):
+        assert (f.medium.mu_per_mm, f.medium.alpha) == pytest.approx((b.mu_per_mm, b.alpha)), f.channel
+        iv = f.uncertainty.intervals
+        assert iv["mu_per_mm"].lo <= b.mu_per_mm <= iv["mu_per_mm"].hi and iv["alpha"].lo <= b.alpha <= iv["alpha"].hi
+
+
+def test_the_multi_band_profile_is_what_each_band_alone_gives(band_run, tmp_path):
+    """A band's column of the per-band measurement is the profile that band's raws give alone (a one-band
+    measurement of the same files); the second band, so that its calibration is not the first channel's."""
+    import shutil
+
+    from stepedge.formats.profiles_csv import read_profiles_csv
+
+    work, _ = band_run
+    both = read_profiles_csv(work / "results/materials/Cyan/profiles.csv", "Cyan")
+    for c, b in list(enumerate(SPECS))[1:]:
+        alone = tmp_path / b.name
+        shutil.copytree(work, alone, symlinks=True, ignore=shutil.ignore_patterns("results", ".snakemake"))
+        data = yaml.safe_load((alone / CONFIG).read_text())
+        data["bands"] = [data["bands"][c]]
+        data["setup"]["reflector"].update({"white_rgb": [b.white], "black_rgb": [b.black]})
+        (alone / CONFIG).write_text(yaml.safe_dump(data))
+        cal = yaml.safe_load((alone / "config/calibration.yaml").read_text())
+        for key in ("colour_checker", "flat_field", "reflector"):
+            cal[key] = cal[key][b.name]  # one band: its files alone
+        (alone / "config/calibration.yaml").write_text(yaml.safe_dump(cal))
+        sheet = alone / "config/samples.tsv"
+        lines = sheet.read_text().splitlines()
+        sheet.write_text("\n".join([lines[0]] + [ln for ln in lines[1:] if ln.split("\t")[3] == b.name]) + "\n")
+        res = _run(alone, "results/materials/Cyan/profiles.csv", "--cores", "2", "--configfile", CONFIG)
+        assert res.returncode == 0, (res.stdout + res.stderr)[-4000:]
+        one = read_profiles_csv(alone / "results/materials/Cyan/profiles.csv", "Cyan")
+        assert one.channel == (b.name,)
+        # the same files and the same band's calibration: the same profile, but for the pixel footprint,
+        # which the calibration measures on the mean of the bands' boards, and through it the flat field's
+        # region (its size is in mm) and so the band's gain
+        cal_both, cal_one = (json.loads((w / "results/calibration/calibration.json").read_text())
+                             for w in (work, alone))
+        assert cal_both["pixel_pitch_um"] != cal_one["pixel_pitch_um"]
+        assert cal_both["pixel_pitch_um"] == pytest.approx(cal_one["pixel_pitch_um"], rel=2e-4)
+        assert cal_both["linearity"][b.name]["gain"] == pytest.approx(cal_one["linearity"][b.name]["gain"], rel=3e-4)
+        assert cal_both["reflector"]["white_rgb"][c] == pytest.approx(cal_one["reflector"]["white_rgb"][0], rel=3e-4)
+        # which moves the profile by a fraction of its noise
+        assert np.all(np.abs(both.profiles[:, c] - one.profiles[:, 0]) <= 0.5 * one.sd[:, 0])
+        # and its noise floor (from the profile's finest wavelet details) by a few per cent
+        np.testing.assert_allclose(both.sd[:, c], one.sd[:, 0], rtol=0.1)
+
+
+def _dry(work: Path, config: str = CONFIG) -> subprocess.CompletedProcess:
+    return _run(work, "-n", "--cores", "1", "--configfile", config)
+
+
+def _refused_before_any_job(res: subprocess.CompletedProcess, work: Path, *culprits: str) -> None:
+    out = res.stdout + res.stderr
+    assert res.returncode != 0 and "Traceback" not in out, out[-4000:]
+    line = _error_line(out)
+    for c in culprits:
+        assert c in line, f"{c!r} not in {line!r}"
+    assert not (work / "results").exists()
+
+
+@pytest.fixture(scope="module")
+def band_files(tmp_path_factory) -> Path:
+    """The per-band workflow's files, never run: a copy of it for every bad sheet."""
+    return band_workflow(tmp_path_factory.mktemp("bandfiles") / "w")[0]
+
+
+def _copy(src: Path, dest: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dest, symlinks=True)
+    return dest
+
+
+SHEET_CASES = [
+    ("a band missing", lambda rows: [r for r in rows if not (r.startswith("Cyan\t1\t2\t") and "\tb620\t" in r)],
+     ("samples.tsv: row 8: capture 2 of (Cyan, 1) has no row for band(s) ['b620']",)),
+    ("an unknown band", lambda rows: [r.replace("\tb620\t", "\tb650\t", 1) if i == 3 else r for i, r in enumerate(rows)],
+     ("samples.tsv: row 5: unknown band 'b650'", "bands: ['b500', 'b620']")),
+    ("a duplicate band", lambda rows: rows + [rows[0]], ("samples.tsv: row 10: duplicate", "already on row 2")),
+]
+
+
+@pytest.mark.parametrize("edit, culprits", [c[1:] for c in SHEET_CASES], ids=[c[0] for c in SHEET_CASES])
+def test_a_bad_band_column_stops_before_any_job(band_files, tmp_path, edit, culprits):
+    work = _copy(band_files, tmp_path / "w")
+    sheet = work / "config/samples.tsv"
+    lines = sheet.read_text().splitlines()
+    sheet.write_text("\n".join([lines[0]] + edit(lines[1:])) + "\n")
+    _refused_before_any_job(_dry(work), work, *culprits)
+
+
+def test_a_band_column_with_the_cameras_rgb_and_none_with_several_bands_are_refused(band_files, tmp_path):
+    work = _copy(band_files, tmp_path / "w")
+    data = yaml.safe_load((work / CONFIG).read_text())
+    rgb = copy.deepcopy(data)
+    del rgb["bands"]
+    rgb["setup"]["reflector"].update({"white_rgb": [WHITE] * 3, "black_rgb": [BLACK] * 3})
+    cal = yaml.safe_load((work / "config/calibration.yaml").read_text())
+    (work / "config/cal_rgb.yaml").write_text(yaml.safe_dump({k: (v["b500"] if isinstance(v, dict) else v)
+                                                              for k, v in cal.items()}))
+    (work / "rgb.yaml").write_text(yaml.safe_dump({**rgb, "calibration_sheet": "config/cal_rgb.yaml"}))
+    _refused_before_any_job(_run(work, "-n", "--cores", "1", "--configfile", "rgb.yaml"), work,
+                            "samples.tsv: row 2: band 'b500': a band column takes one monochrome raw per band",
+                            "with bands ['R', 'G', 'B'] each row is one colour raw")
+    sheet = work / "config/samples.tsv"
+    lines = [ln.split("\t") for ln in sheet.read_text().splitlines()]
+    sheet.write_text("\n".join("\t".join(f[:3] + f[4:]) for f in lines if f[3] in ("band", "b500")) + "\n")
+    _refused_before_any_job(_dry(work), work, "samples.tsv: row 1 (header): no band column, but bands has 2")
+
+
+@pytest.mark.parametrize("edit, culprits", [
+    (lambda cal: cal["flat_field"].pop("b620"), ("calibration.yaml: key 'flat_field': flat_field per band",
+                                                 "no file for band(s) ['b620']")),
+    (lambda cal: cal.update(reflector=cal["reflector"]["b500"]),
+     ("calibration.yaml: key 'reflector': reflector is one file, but bands has 2",)),
+], ids=["a band missing", "one file for two bands"])
+def test_a_bad_per_band_calibration_sheet_stops_before_any_job(band_files, tmp_path, edit, culprits):
+    work = _copy(band_files, tmp_path / "w")
+    path = work / "config/calibration.yaml"
+    cal = yaml.safe_load(path.read_text())
+    edit(cal)
+    path.write_text(yaml.safe_dump(cal))
+    _refused_before_any_job(_dry(work), work, *culprits)
+
+
+def test_a_colour_raw_in_a_band_row_is_refused_naming_row_and_file(band_run, tmp_path):
+    line = _with_a_colour_raw(band_run[0], tmp_path / "w", "Cyan_t1mm_1_b620.dng")
+    assert "samples.tsv: row 7: band b620:" in line and "colour.dng: a colour raw (RGGB Bayer)" in line, line
+
+
+def test_a_band_column_in_a_sheet_of_profile_files_is_refused(tmp_path):
+    from stepedge.samples import load_sample_sheet
+
+    (tmp_path / "p.csv").write_text("x_mm,b500\n0,0.5\n")
+    sheet = tmp_path / "profiles.tsv"
+    sheet.write_text("material\tthickness_mm\tcapture\tband\tpath\nCyan\t0.5\t1\tb500\tp.csv\n")
+    with pytest.raises(ValueError, match=r"profiles\.tsv: row 2: band 'b500': a band column takes one monochrome raw "
+                                         r"per band .*profile files have one column per band instead"):
+        load_sample_sheet(sheet)
+    rows = load_sample_sheet(sheet, bands=["b500"]).rows  # raw captures of that one band
+    assert [(r.band, r.line) for r in rows] == [("b500", 2)]

@@ -33,6 +33,7 @@ __all__ = [
     "DEFAULT_BANDS",
     "band_names",
     "check_band_usage",
+    "uses_calibration",
     "GlassSlip",
     "Gel",
     "SampleSurface",
@@ -832,10 +833,17 @@ def _check_bands(raw: Mapping[str, Any]) -> None:
                               f"{list(names)}), got {len(refl[key])}: {list(refl[key])}")
 
 
+def uses_calibration(config: "Config") -> bool:
+    """Whether the measurement uses the calibration: raw captures (their reflectance scale), or the
+    calibrated reflector albedos."""
+    return (config.sample_input == "raw" and config.samples_path is not None) or config.albedo_source == "calibration"
+
+
 def check_band_usage(config: "Config") -> None:
     """What the bands allow of the rest of the (whole) configuration: colour raw photographs give the
-    camera's R, G, B and a monochrome raw one band; the colour-checker calibration of other bands needs
-    each band's wavelength; volpath renders three bands at a time.
+    camera's R, G, B, other bands come from monochrome raws (one per band, the sheets say which); the
+    colour-checker calibration of such bands needs each band's wavelength; volpath renders three bands
+    at a time.
 
     Raises
     ------
@@ -845,17 +853,7 @@ def check_band_usage(config: "Config") -> None:
     names = band_names(config.bands)
     if names == DEFAULT_BANDS:
         return
-    raw_input = config.sample_input == "raw" and config.samples_path is not None
-    if raw_input and len(names) != 1:
-        raise ConfigError(f"bands: {list(names)} with sample_input 'raw': colour raw photographs give the camera's "
-                          f"bands {list(DEFAULT_BANDS)} and a monochrome raw one band; give other bands as profile "
-                          "CSVs (sample_input: profiles, one column per band)")
-    if config.albedo_source == "calibration" and len(names) != 1:
-        raise ConfigError(f"setup.reflector.albedo_source: 'calibration' measures the camera's bands "
-                          f"{list(DEFAULT_BANDS)}, or one band with a monochrome camera, but bands is {list(names)}: "
-                          "give the albedos per band in setup.reflector.white_rgb and black_rgb (albedo_source: "
-                          "config)")
-    if raw_input or config.albedo_source == "calibration":  # the colour checker is calibrated in these bands
+    if uses_calibration(config):  # the colour checker is calibrated in these bands
         for i, band in enumerate(config.bands):
             if band.wavelength_nm is None:
                 raise ConfigError(f"bands.{i}.wavelength_nm: band {band.name!r} has no wavelength; the colour-checker "

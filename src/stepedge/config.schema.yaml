@@ -23,7 +23,7 @@ properties:
     type: ["string", "null"]
     default: config/samples.tsv
   bands:
-    description: "The spectral bands (channels) measured, in the dictionary's channel order: each a name, or {name, wavelength_nm, fwhm_nm} with the band's centre wavelength and width in nm (wavelength null: none; with every band's wavelength the Mitsuba export also writes spectra). Colour raw photographs give the camera's R, G, B (the default); a monochrome raw gives one band; other bands come in as profile CSVs (sample_input: profiles) with one column per band. setup.reflector.white_rgb and black_rgb hold one albedo per band."
+    description: "The spectral bands (channels) measured, in the dictionary's channel order: each a name, or {name, wavelength_nm, fwhm_nm} with the band's centre wavelength and width in nm (wavelength null: none; with every band's wavelength the Mitsuba export also writes spectra). Colour raw photographs give the camera's R, G, B (the default); a monochrome raw gives one band (several bands: one monochrome raw per band, the sample sheet's band column); other bands come in as profile CSVs (sample_input: profiles) with one column per band. setup.reflector.white_rgb and black_rgb hold one albedo per band."
     type: array
     minItems: 1
     items:
@@ -38,12 +38,12 @@ properties:
             fwhm_nm: {description: "Full width at half maximum in nm of the band's spectral response, taken as a Gaussian about wavelength_nm: the calibration weights the colour checker's reference spectra by it times calibration.illuminant (10 nm: a typical interference filter).", type: number, exclusiveMinimum: 0, default: 10.0}
     default: [R, G, B]
   sample_input:
-    description: "What the sample sheet's paths point at: 'raw' photographs (colour raws give the camera's R, G, B, bands the default [R, G, B]; monochrome raws one band, bands one band with its wavelength_nm) or 'profiles' extracted elsewhere (CSV: x_mm and one column per band, e.g. R, G, B, with optional <band>_sd)."
+    description: "What the sample sheet's paths point at: 'raw' photographs (colour raws give the camera's R, G, B, bands the default [R, G, B]; monochrome raws one band each: one band, or a band column in the sheet; each band with its wavelength_nm) or 'profiles' extracted elsewhere (CSV: x_mm and one column per band, e.g. R, G, B, with optional <band>_sd)."
     type: string
     enum: [raw, profiles]
     default: raw
   calibration_sheet:
-    description: "Calibration sheet (YAML: colour_checker, flat_field, reflector raw files, square_mm, checker_corners_px); null when no photographs are calibrated."
+    description: "Calibration sheet (YAML: colour_checker, flat_field, reflector raw files, each a file or, with several bands other than R, G, B, a mapping band -> file; square_mm, checker_corners_px); null when no photographs are calibrated."
     type: ["string", "null"]
     default: config/calibration.yaml
   calibration:

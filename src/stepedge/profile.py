@@ -66,6 +66,7 @@ __all__ = [
     "user_profile_on_record",
     "extract_profile",
     "extract_profile_from_file",
+    "stack_band_profiles",
     "CaptureAgreement",
     "capture_agreement",
     "check_capture_agreement",
@@ -512,6 +513,27 @@ def extract_profile_from_file(path: str | Path, *, scale: ReflectanceScale, reco
                            channel_offsets_px=img.channel_offsets_px, source=str(path))
 
 
+def _common_grid(profiles: Sequence[ExtractedProfile]) -> np.ndarray:
+    """The profiles' one pixel grid; refuse profiles on different grids, naming them."""
+    x = profiles[0].x_mm
+    for p in profiles[1:]:
+        if p.x_mm.shape != x.shape or not np.allclose(p.x_mm, x):
+            raise ValueError(f"{p.source}: profile grid differs from {profiles[0].source}")
+    return x
+
+
+def stack_band_profiles(profiles: Sequence[ExtractedProfile]) -> ExtractedProfile:
+    """One capture of several bands from the profiles of its bands' own raws (each extracted with its
+    own edge), their channels in the given order. The edge and crop are the bands' own, so the result
+    has none."""
+    if not profiles:
+        raise ValueError("no band profiles to stack")
+    x = _common_grid(profiles)
+    return ExtractedProfile(x_mm=x, rgb=np.concatenate([p.rgb for p in profiles], axis=1),
+                            se_rgb=np.concatenate([p.se_rgb for p in profiles], axis=1), edge=None,
+                            pixel_pitch_um=profiles[0].pixel_pitch_um, source=" + ".join(p.source for p in profiles))
+
+
 def _roughness_sd(rgb: np.ndarray) -> np.ndarray:
     """Per-channel white-noise sd of a profile from its second differences (robust: 1.4826 MAD; a
     second difference of white noise has variance 6 sigma^2), for a profile that carries no standard
@@ -642,10 +664,7 @@ def combine_captures(profiles: Sequence[ExtractedProfile], thickness_mm: float, 
     """
     if not profiles:
         raise ValueError("no captures to combine")
-    x = profiles[0].x_mm
-    for p in profiles[1:]:
-        if p.x_mm.shape != x.shape or not np.allclose(p.x_mm, x):
-            raise ValueError(f"{p.source}: profile grid differs from {profiles[0].source}")
+    x = _common_grid(profiles)
     stack = np.stack([p.rgb for p in profiles])
     mean = stack.mean(axis=0)
     n = len(profiles)

@@ -5,7 +5,11 @@ Sample sheet (TSV, header required)::
     material    thickness_mm    capture    path
     vero_white  0.5             1          raw/white_05_a.CR2
 
-``path`` is relative to the sheet's folder or absolute. The same layout with
+``path`` is relative to the sheet's folder or absolute. An optional ``band``
+column makes each row one capture of one band (a monochrome raw), for bands
+other than the camera's R, G, B: the rows of one capture (material, thickness,
+capture) across the bands make one multi-band capture, and every capture must
+have a row for every band. The same layout with
 ``path`` naming profile CSV files (``x_mm`` (or ``position_mm``), ``R``, ``G``,
 ``B``; read by :mod:`stepedge.formats.user_profiles`) is the alternative input:
 :func:`load_profile_sheet`.
@@ -20,6 +24,11 @@ values are parsed as YAML)::
     checker_corners_px: [[x, y], [x, y], [x, y], [x, y]]   # optional: centres of
         # the top-left, top-right, bottom-right, bottom-left patches
     patch_grid: [4, 6]                                       # optional
+
+With bands other than R, G, B each of the three images may be a mapping from
+band name to file (one monochrome raw per band)::
+
+    colour_checker: {b450: raw/checker_450.dng, b550: raw/checker_550.dng}
 
 Every validation problem raises ``ValueError`` naming the sheet file, the row
 (line number in the file, header = line 1; for YAML the key) and the problem;
@@ -63,6 +72,7 @@ class SampleRow:
     capture: str
     path: Path
     line: int
+    band: str | None = None
 
 
 @dataclass(frozen=True)
@@ -86,18 +96,32 @@ class SampleSheet:
         """Distinct (material, thickness_mm) pairs in sheet order."""
         return tuple(dict.fromkeys((r.material, r.thickness_mm) for r in self.rows))
 
+    def capture_groups(self, material: str, thickness_mm: float) -> tuple[tuple[SampleRow, ...], ...]:
+        """The captures of one sample, each as its rows: one row, or (with a ``band`` column) one row per
+        band in the sheet's band order."""
+        groups: dict[str, list[SampleRow]] = {}
+        for r in self.captures(material, thickness_mm):
+            groups.setdefault(r.capture, []).append(r)
+        return tuple(tuple(rows) for rows in groups.values())
+
 
 @dataclass(frozen=True)
 class CalibrationSheet:
-    """A validated calibration sheet."""
+    """A validated calibration sheet: each image one file, or (bands other than R, G, B) one file per
+    band, band name -> file in band order."""
 
     path: Path
-    colour_checker: Path
-    flat_field: Path
-    reflector: Path
+    colour_checker: Path | dict[str, Path]
+    flat_field: Path | dict[str, Path]
+    reflector: Path | dict[str, Path]
     square_mm: float
     checker_corners_px: tuple[tuple[float, float], ...] | None = None
     patch_grid: tuple[int, int] | None = None
+
+    def files(self, key: str) -> tuple[Path, ...]:
+        """The file(s) of ``colour_checker``, ``flat_field`` or ``reflector``."""
+        value = getattr(self, key)
+        return tuple(value.values()) if isinstance(value, dict) else (value,)
 
 
 def _resolve(sheet: Path, value: str) -> Path:
@@ -133,7 +157,7 @@ def _separator_hint(fields: list[str]) -> str:
 
 def load_sample_sheet(
     path: str | Path, materials: Iterable[str] | None = None, *, check_files: bool = True,
-    thicknesses_mm: Iterable[float] | None = None,
+    thicknesses_mm: Iterable[float] | None = None, bands: Sequence[str] | None = None,
 ) -> SampleSheet:
     """Read and validate a sample sheet (TSV).
 
@@ -147,6 +171,10 @@ def load_sample_sheet(
         Require every ``path`` to exist.
     thicknesses_mm : iterable of float, optional
         The dictionary's thicknesses (``grid.t_mm``): a sample of another thickness cannot be fitted.
+    bands : sequence of str, optional
+        The configured bands of raw captures. A ``band`` column is taken only for bands other than the
+        camera's R, G, B, and is required for more than one of those; without ``bands`` (profile
+        files) a ``band`` column is refused.
 
     Raises
     ------
@@ -155,7 +183,8 @@ def load_sample_sheet(
     ValueError
         Missing columns (with a hint when the sheet is comma-separated), missing file, duplicate
         (material, thickness, capture), unknown material, thickness not a positive number or not one
-        of ``thicknesses_mm``.
+        of ``thicknesses_mm``; a ``band`` column where none is taken, an unknown band, a capture without
+        a row for every band, several bands other than R, G, B without a ``band`` column.
     """
     sheet = Path(path)
     if not sheet.is_file():
@@ -164,7 +193,7 @@ def load_sample_sheet(
     grid_t = None if thicknesses_mm is None else [float(t) for t in thicknesses_mm]
     problems: list[str] = []
     rows: list[SampleRow] = []
-    seen: dict[tuple[str, float, str], int] = {}
+    seen: dict[tuple[str, float, str, str | None], int] = {}
     with sheet.open(newline="", encoding="utf-8") as fh:
         reader = csv.reader((ln for ln in fh), delimiter="\t")
         header = next(reader, None)
@@ -176,6 +205,14 @@ def load_sample_sheet(
             raise ValueError(f"{sheet}: row 1 (header): missing columns {missing}; need {list(SAMPLE_COLUMNS)}, "
                              f"tab-separated{_separator_hint(header)}")
         idx = {c: header.index(c) for c in SAMPLE_COLUMNS}
+        per_band = "band" in header
+        if per_band:
+            idx["band"] = header.index("band")
+        elif bands is not None and tuple(bands) != DEFAULT_BANDS and len(bands) > 1:
+            raise ValueError(f"{sheet}: row 1 (header): no band column, but bands has {len(bands)}: {list(bands)}; "
+                             "raw captures of bands other than R, G, B come one monochrome raw per band, each row "
+                             "naming its band (column band)")
+        band_refused = False
         for rec in reader:
             line = reader.line_num
             if not rec or all(not v.strip() for v in rec) or rec[0].lstrip().startswith("#"):
@@ -215,21 +252,60 @@ def load_sample_sheet(
                 if check_files and not fpath.is_file():
                     problems.append(f"row {line}: file {fpath} does not exist")
                     bad = True
+            band = rec[idx["band"]].strip() if per_band else None
+            if per_band and (bands is None or tuple(bands) == DEFAULT_BANDS):
+                if not band_refused:  # once: every row has it
+                    problems.append(f"row {line}: band {band!r}: a band column takes one monochrome raw per band of "
+                                    "bands other than the camera's R, G, B; "
+                                    + ("profile files have one column per band instead" if bands is None else
+                                       f"with bands {list(DEFAULT_BANDS)} each row is one colour raw") + " (drop the column)")
+                    band_refused = True
+                bad = True
+            elif per_band and band not in bands:  # type: ignore[operator]
+                problems.append(f"row {line}: unknown band {band!r} (bands: {list(bands)})")  # type: ignore[arg-type]
+                bad = True
             if bad or t is None:
                 continue
-            key = (material, t, capture)
+            key = (material, t, capture, band)
             if key in seen:
+                what = "(material, thickness_mm, capture, band)" if per_band else "(material, thickness_mm, capture)"
                 problems.append(
-                    f"row {line}: duplicate (material, thickness_mm, capture) = "
-                    f"({material}, {t:g}, {capture}) already on row {seen[key]}"
+                    f"row {line}: duplicate {what} = "
+                    f"({material}, {t:g}, {capture}{', ' + band if per_band else ''}) already on row {seen[key]}"
                 )
                 continue
             seen[key] = line
-            rows.append(SampleRow(material, t, capture, fpath, line))
+            rows.append(SampleRow(material, t, capture, fpath, line, band))
+    if per_band and bands is not None and not problems:
+        problems += _missing_bands(rows, bands)
+        # the rows of a capture in band order, the captures in sheet order
+        order = {b: i for i, b in enumerate(bands)}
+        rows = sorted(rows, key=lambda r: (_first_line(rows, r), order[r.band]))  # type: ignore[index]
     _raise(sheet, problems)
     if not rows:
         raise ValueError(f"{sheet}: no sample rows")
     return SampleSheet(sheet, tuple(rows))
+
+
+def _first_line(rows: Sequence[SampleRow], row: SampleRow) -> int:
+    """The first line of the capture ``row`` belongs to."""
+    return min(r.line for r in rows if (r.material, r.thickness_mm, r.capture) == (row.material, row.thickness_mm,
+                                                                                   row.capture))
+
+
+def _missing_bands(rows: Sequence[SampleRow], bands: Sequence[str]) -> list[str]:
+    """A problem for every capture that lacks a row for some band."""
+    have: dict[tuple[str, float, str], dict[str, int]] = {}
+    for r in rows:
+        have.setdefault((r.material, r.thickness_mm, r.capture), {})[r.band] = r.line  # type: ignore[index]
+    out = []
+    for (m, t, c), got in have.items():
+        missing = [b for b in bands if b not in got]
+        if missing:
+            lines = sorted(got.values())
+            out.append(f"row{'s' if len(lines) > 1 else ''} {', '.join(map(str, lines))}: capture {c} of ({m}, {t:g}) has no row "
+                       f"for band(s) {missing} (bands: {list(bands)}); every capture needs one raw per band")
+    return out
 
 
 _CAL_KEYS = ("colour_checker", "flat_field", "reflector", "square_mm")
@@ -263,13 +339,18 @@ def _read_calibration_mapping(sheet: Path) -> tuple[dict[str, Any], dict[str, st
     return data, where
 
 
-def load_calibration_sheet(path: str | Path, *, check_files: bool = True) -> CalibrationSheet:
+def load_calibration_sheet(path: str | Path, *, check_files: bool = True,
+                           bands: Sequence[str] | None = None) -> CalibrationSheet:
     """Read and validate a calibration sheet (YAML or TSV), see module docstring.
+
+    ``bands``: the configured bands. Other than the camera's R, G, B, an image may be given per band
+    (band name -> file, every band); more than one such band needs it.
 
     Raises
     ------
     ValueError
-        Missing key or file, square size not positive, malformed corners/grid.
+        Missing key or file, square size not positive, malformed corners/grid; a per-band image where
+        the bands are R, G, B, an unknown or missing band, one file for several bands.
     """
     sheet = Path(path)
     if not sheet.is_file():
@@ -282,12 +363,34 @@ def load_calibration_sheet(path: str | Path, *, check_files: bool = True) -> Cal
     unknown = set(data) - set(_CAL_KEYS) - {"checker_corners_px", "patch_grid"}
     for k in sorted(unknown):
         problems.append(f"{where[k]}: unknown key {k!r}")
-    files: dict[str, Path] = {}
+    files: dict[str, Any] = {}
+    own = bands is not None and tuple(bands) != DEFAULT_BANDS
     for k in ("colour_checker", "flat_field", "reflector"):
-        if data.get(k):
-            files[k] = _resolve(sheet, str(data[k]))
-            if check_files and not files[k].is_file():
-                problems.append(f"{where[k]}: {k} file {files[k]} does not exist")
+        value = data.get(k)
+        if not value:
+            continue
+        if isinstance(value, dict):
+            if not own:
+                problems.append(f"{where[k]}: {k} is given per band ({sorted(map(str, value))}), but the bands are "
+                                f"{list(bands or DEFAULT_BANDS)}: one colour raw gives them all; give one file")
+                continue
+            unknown_b = [b for b in value if b not in bands]  # type: ignore[operator]
+            missing_b = [b for b in bands if b not in value]  # type: ignore[union-attr]
+            if unknown_b or missing_b:
+                problems.append(f"{where[k]}: {k} per band: " + "; ".join(
+                    ([f"unknown band(s) {unknown_b}"] if unknown_b else [])
+                    + ([f"no file for band(s) {missing_b}"] if missing_b else [])) + f" (bands: {list(bands)})")  # type: ignore[arg-type]
+                continue
+            files[k] = {b: _resolve(sheet, str(value[b])) for b in bands}  # type: ignore[union-attr]
+        elif own and len(bands) > 1:  # type: ignore[arg-type]
+            problems.append(f"{where[k]}: {k} is one file, but bands has {len(bands)}: {list(bands)}; give one "  # type: ignore[arg-type]
+                            f"monochrome raw per band ({k}: {{{bands[0]}: ..., {bands[1]}: ...}})")  # type: ignore[index]
+            continue
+        else:
+            files[k] = _resolve(sheet, str(value))
+        for f in (files[k].values() if isinstance(files[k], dict) else (files[k],)):
+            if check_files and not f.is_file():
+                problems.append(f"{where[k]}: {k} file {f} does not exist")
     sq = _parse_thickness(str(data.get("square_mm"))) if "square_mm" in data else None
     if "square_mm" in data and sq is None:
         problems.append(f"{where['square_mm']}: square_mm {data['square_mm']!r} is not a positive number")

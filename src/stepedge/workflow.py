@@ -20,7 +20,7 @@ from typing import Any, Callable, Mapping
 
 import stepedge
 from stepedge.config import (DEFAULT_BANDS, Config, ConfigError, band_names, check_band_usage, check_config_file,
-                             load_config)
+                             load_config, uses_calibration)
 from stepedge.dictionary import n_shards, setup_digest
 from stepedge.fastpath import events_per_path
 from stepedge.formats.store import store_problem
@@ -79,7 +79,7 @@ class Plan:
     render_mem_mb: int
     render_runtime_min: int
     assemble_mem_mb: int
-    calibration_files: dict[str, str]
+    calibration_files: dict[str, str | list[str]]
     material_files: dict[str, tuple[str, ...]]
     warnings: tuple[str, ...] = ()
 
@@ -135,8 +135,8 @@ class Plan:
             out["sample_sheet"] = sorted({files[0] for files in self.material_files.values()})
             role = "profiles" if self.config.sample_input == "profiles" else "captures"
             out[role] = [p for m in self.materials for p in self.material_files[m][1:]]
-        uses_calibration = self.config.sample_input == "raw" or self.config.albedo_source == "calibration"
-        if self.calibration_files and uses_calibration:
+        calibrated = self.config.sample_input == "raw" or self.config.albedo_source == "calibration"
+        if self.calibration_files and calibrated:
             out.update({("calibration_sheet" if k == "sheet" else k): v for k, v in self.calibration_files.items()})
         return out
 
@@ -206,11 +206,15 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
         paths = r.shard_size * r.spp * config.setup.record.pixels
         runtime_min = max(5, math.ceil(3 * paths / (PATHS_PER_SECOND_PER_THREAD * r.threads) / 60))
     store_mb = config.grid.size * len(config.bands) * config.setup.record.pixels * 4 * 2 / 1e6
-    calibration_files: dict[str, str] = {}
-    if config.calibration_sheet_path is not None:
-        sheet = load_calibration_sheet(config.calibration_sheet_path)
-        calibration_files = {"sheet": str(sheet.path), "colour_checker": str(sheet.colour_checker),
-                             "flat_field": str(sheet.flat_field), "reflector": str(sheet.reflector)}
+    calibration_files: dict[str, str | list[str]] = {}
+    # a calibration in bands other than R, G, B is made only when the measurement uses it
+    if config.calibration_sheet_path is not None and (band_names(config.bands) == DEFAULT_BANDS
+                                                      or uses_calibration(config)):
+        sheet = load_calibration_sheet(config.calibration_sheet_path, bands=band_names(config.bands))
+        calibration_files = {"sheet": str(sheet.path)}
+        for key in ("colour_checker", "flat_field", "reflector"):  # one file, or one per band
+            files = [str(f) for f in sheet.files(key)]
+            calibration_files[key] = files[0] if len(files) == 1 else files
     material_files: dict[str, tuple[str, ...]] = {}
     notes: list[str] = []
     if config.samples_path is not None:
@@ -222,7 +226,8 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
                                                    channels=band_names(config.bands))
             notes += [w for p in profiles for w in p.warnings]
         else:
-            samples = load_sample_sheet(config.samples_path, config.materials, thicknesses_mm=config.grid.t_mm)
+            samples = load_sample_sheet(config.samples_path, config.materials, thicknesses_mm=config.grid.t_mm,
+                                        bands=band_names(config.bands))
         for row in samples.rows:
             material_files.setdefault(row.material, ())
             material_files[row.material] += (str(row.path),)

@@ -23,24 +23,39 @@ __all__ = ["calibrate_from_sheet", "calibrate_stage"]
 def calibrate_from_sheet(sheet: CalibrationSheet, settings: CalibrationSettings,
                          bands: Sequence[Band] | None = None) -> Calibration:
     """Load the raw files a calibration sheet names and calibrate, in the camera's R, G, B or in
-    ``bands`` (each raw must give as many channels: a monochrome raw for one band).
+    ``bands``: one raw giving every band (a colour raw for R, G, B, a monochrome raw for one band), or
+    one monochrome raw per band, stacked into one image of a channel per band.
 
     Corner points come from the sheet (``checker_corners_px``) or, when it gives none, from
     :func:`stepedge.calibration.detect_checker_corners` (an axis-aligned chart with dark gaps between
     the patches). A ``patch_grid`` in the sheet overrides the settings' grid.
     """
     names = DEFAULT_BANDS if bands is None else band_names(bands)
-    cc = load_raw(sheet.colour_checker, bands=names)
+    cc = _image(sheet, "colour_checker", names)
     if sheet.patch_grid is not None:
         settings = dataclasses.replace(settings, grid_rows=sheet.patch_grid[0], grid_cols=sheet.patch_grid[1])
     grid = (settings.grid_rows, settings.grid_cols)
     corners = (np.asarray(sheet.checker_corners_px, float) if sheet.checker_corners_px is not None
-               else detect_checker_corners(cc.rgb, grid, source=str(sheet.colour_checker)))
-    ff = load_raw(sheet.flat_field, saturation="error", bands=names)
-    rf = load_raw(sheet.reflector, saturation="error", bands=names)
-    return calibrate(cc.rgb, ff.rgb, rf.rgb, corners, sheet.square_mm, settings,
-                     sources={"colour_checker": str(sheet.colour_checker), "flat_field": str(sheet.flat_field),
-                              "reflector": str(sheet.reflector)}, bands=bands)
+               else detect_checker_corners(cc, grid, source=str(sheet.files("colour_checker")[0])))
+    ff = _image(sheet, "flat_field", names, saturation="error")
+    rf = _image(sheet, "reflector", names, saturation="error")
+    return calibrate(cc, ff, rf, corners, sheet.square_mm, settings,
+                     sources={k: ", ".join(map(str, sheet.files(k))) for k in ("colour_checker", "flat_field", "reflector")},
+                     bands=bands)
+
+
+def _image(sheet: CalibrationSheet, key: str, bands: Sequence[str], **kw: Any) -> np.ndarray:
+    """One calibration image with a channel per band: the one raw, or the bands' monochrome raws stacked
+    (the same size each)."""
+    files = sheet.files(key)
+    if len(files) == 1:
+        return load_raw(files[0], bands=bands, **kw).rgb
+    images = [load_raw(f, bands=[b], **kw).rgb for f, b in zip(files, bands, strict=True)]
+    for f, img in zip(files[1:], images[1:]):
+        if img.shape != images[0].shape:
+            raise ValueError(f"{sheet.path}: {key}: {f} is {img.shape[1]}x{img.shape[0]} px, {files[0]} "
+                             f"{images[0].shape[1]}x{images[0].shape[0]} px: the bands' images must be of one size")
+    return np.concatenate(images, axis=2)
 
 
 def calibrate_stage(config_data: Mapping[str, Any], calibration_json: str | Path, flat_field_npz: str | Path,
@@ -49,7 +64,9 @@ def calibrate_stage(config_data: Mapping[str, Any], calibration_json: str | Path
     config = load_config(config_data)
     if config.calibration_sheet_path is None:
         raise ValueError("calibration_sheet: no calibration sheet configured")
-    cal = calibrate_from_sheet(load_calibration_sheet(config.calibration_sheet_path), config.calibration, config.bands)
+    own = None if band_names(config.bands) == DEFAULT_BANDS else config.bands
+    sheet = load_calibration_sheet(config.calibration_sheet_path, bands=band_names(config.bands))
+    cal = calibrate_from_sheet(sheet, config.calibration, own)
     cal_dict = calibration_to_dict(cal)
     with atomic_output(flat_field_npz) as tmp_npz, atomic_output(calibration_json) as tmp_json:
         # np.savez appends .npz to names without it; the temporary name keeps the suffix

@@ -23,6 +23,7 @@ from stepedge.profile import (
     check_profile_levels,
     combine_captures,
     extract_profile_from_file,
+    stack_band_profiles,
 )
 from stepedge.samples import load_profile_sheet, load_sample_sheet
 
@@ -50,7 +51,7 @@ def extract_material_stage(config_data: Mapping[str, Any], material: str, calibr
                                                      channels=bands)
             by_row = dict(zip(sheet.rows, user_profiles))
         else:
-            sheet = load_sample_sheet(config.samples_path, config.materials)
+            sheet = load_sample_sheet(config.samples_path, config.materials, bands=bands)
             if calibration_json is None:
                 raise ValueError("raw captures need a calibration (calibration_sheet)")
             scale = reflectance_scale(read_calibration_json(calibration_json), bands)
@@ -60,9 +61,28 @@ def extract_material_stage(config_data: Mapping[str, Any], material: str, calibr
             raise ValueError(f"{sheet.path}: no rows for material {material!r}")
         for _, t in samples:
             extracted = []
-            rows = sheet.captures(material, t)
-            for row in rows:
-                if config.sample_input == "profiles":
+            groups = sheet.capture_groups(material, t)
+            rows = [g[0] for g in groups]
+            for group in groups:
+                row = group[0]
+                if row.band is not None:  # one monochrome raw per band: each band's profile on its own
+                    parts = []
+                    for r in group:
+                        c = bands.index(r.band)
+                        try:
+                            part = extract_profile_from_file(r.path, scale=scale.channel(c), record=rec,
+                                                             settings=config.profile, bands=[r.band],
+                                                             flat_relative=None if flat is None else flat[..., c:c + 1])
+                            check_profile_levels(part.rgb, rec, source=f"{r.path}", channels=[r.band])
+                        except ValueError as exc:
+                            raise ValueError(f"{sheet.path}: row {r.line}: band {r.band}: {exc}") from None
+                        save_figure(figure_profile_qa(part, title=f"{material}, t = {t:g} mm, capture {r.capture}, "
+                                                                  f"band {r.band} ({Path(r.path).name})",
+                                                      channels=[r.band]),
+                                    qa_tmp / f"t{t:g}mm_capture-{r.capture}_band-{r.band}.png", dpi=80)
+                        parts.append(part)
+                    extracted.append(stack_band_profiles(parts))
+                elif config.sample_input == "profiles":
                     up = by_row[row]
                     for note in up.warnings:
                         log.warning("%s", note)
