@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -805,10 +806,15 @@ def _check_finite(value: Any, key: str) -> None:
         raise ConfigError(f"{key}: {value!r} is not a finite number")
 
 
+@functools.lru_cache(maxsize=1)
+def _band_fwhm_default_nm() -> float:
+    """The schema's default ``fwhm_nm`` of a band (array items get no defaults filled in)."""
+    return float(_subschema("bands")["items"]["oneOf"][1]["properties"]["fwhm_nm"]["default"])
+
+
 def _bands(items: Sequence[Any]) -> tuple[Band, ...]:
     """The validated ``bands`` as records (a bare name has no wavelength)."""
-    props = _subschema("bands")["items"]["oneOf"][1]["properties"]
-    fwhm_default = float(props["fwhm_nm"]["default"])
+    fwhm_default = _band_fwhm_default_nm()
     out = []
     for item in items:
         if isinstance(item, str):
