@@ -263,8 +263,8 @@ def mono_run(tmp_path_factory) -> tuple[Path, dict[float, np.ndarray]]:
     return _run_to_fit(*mono_workflow(tmp_path_factory.mktemp("mono") / "w", _mono_config()))
 
 
-def _run_to_fit(work: Path, truth: dict[float, np.ndarray]) -> tuple[Path, dict[float, np.ndarray]]:
-    res = _run(work, "results/materials/Cyan/fit.json", "--cores", "2", "--configfile", CONFIG)
+def _run_to_fit(work: Path, truth: dict[float, np.ndarray], *more: str) -> tuple[Path, dict[float, np.ndarray]]:
+    res = _run(work, "results/materials/Cyan/fit.json", *more, "--cores", "2", "--configfile", CONFIG)
     assert res.returncode == 0, (res.stdout + res.stderr)[-4000:]
     return work, truth
 
@@ -427,7 +427,7 @@ def band_workflow(dest: Path, specs: tuple[BandSpec, ...] = SPECS) -> tuple[Path
 
 @pytest.fixture(scope="module")
 def band_run(tmp_path_factory) -> tuple[Path, dict[float, np.ndarray]]:
-    return _run_to_fit(*band_workflow(tmp_path_factory.mktemp("bands") / "w"))
+    return _run_to_fit(*band_workflow(tmp_path_factory.mktemp("bands") / "w"), "results/table1.csv")
 
 
 def test_one_raw_per_band_gives_a_multi_band_measurement_of_the_truth(band_run):
@@ -455,6 +455,10 @@ def test_one_raw_per_band_gives_a_multi_band_measurement_of_the_truth(band_run):
             assert abs(ratio.mean() - 1) < 0.002 and np.abs(ratio - 1).max() < 0.01, (t, c, ratio.mean())
     result = read_results_json(work / "results/materials/Cyan/fit.json")
     assert [f.channel for f in result.constrained] == [b.name for b in SPECS]
+    # the table's provenance names every band's raws, captures and calibration images
+    inputs = json.loads((work / "results/table1.json").read_text())["provenance"]["inputs"]
+    for role, n in (("captures", 8), ("colour_checker", 2), ("flat_field", 2), ("reflector", 2)):
+        assert len([i for i in inputs if i["role"] == role]) == n, role
     for f, b in zip(result.constrained, SPECS):
         assert (f.medium.mu_per_mm, f.medium.alpha) == pytest.approx((b.mu_per_mm, b.alpha)), f.channel
         iv = f.uncertainty.intervals

@@ -95,10 +95,12 @@ class Plan:
         calibration (``albedo_source: calibration``): only then does it determine the records."""
         raw = self.config.raw
         sheet = raw["calibration_sheet"]
-        needs_sheet = "calibration_sheet" in sections or (
-            self.config.albedo_source == "calibration" and any(k.split(".")[0] == "setup" for k in sections))
+        own_bands = band_names(self.config.bands) != DEFAULT_BANDS
+        # the reflector section, which other bands take everywhere, names the calibration its albedos come from
+        needs_sheet = "calibration_sheet" in sections or (self.config.albedo_source == "calibration" and (
+            own_bands or any(k.split(".")[0] == "setup" for k in sections)))
         out: dict[str, Any] = {"samples": None, "calibration_sheet": sheet if needs_sheet else None}
-        if band_names(self.config.bands) != DEFAULT_BANDS:  # the bands, and one reflector albedo per band, go
+        if own_bands:  # the bands, and one reflector albedo per band, go
             out["bands"] = raw["bands"]                     # everywhere (they set the channels of every file)
             out["setup"] = {"reflector": raw["setup"]["reflector"]}
         for key in sections:
