@@ -213,6 +213,7 @@ def load_sample_sheet(
                              "raw captures of bands other than R, G, B come one monochrome raw per band, each row "
                              "naming its band (column band)")
         band_refused = False
+        bands_given = () if bands is None else tuple(bands)
         for rec in reader:
             line = reader.line_num
             if not rec or all(not v.strip() for v in rec) or rec[0].lstrip().startswith("#"):
@@ -261,8 +262,8 @@ def load_sample_sheet(
                                        f"with bands {list(DEFAULT_BANDS)} each row is one colour raw") + " (drop the column)")
                     band_refused = True
                 bad = True
-            elif per_band and band not in bands:  # type: ignore[operator]
-                problems.append(f"row {line}: unknown band {band!r} (bands: {list(bands)})")  # type: ignore[arg-type]
+            elif per_band and band not in bands_given:
+                problems.append(f"row {line}: unknown band {band!r} (bands: {list(bands_given)})")
                 bad = True
             if bad or t is None:
                 continue
@@ -280,7 +281,7 @@ def load_sample_sheet(
         problems += _missing_bands(rows, bands)
         # the rows of a capture in band order, the captures in sheet order
         order = {b: i for i, b in enumerate(bands)}
-        rows = sorted(rows, key=lambda r: (_first_line(rows, r), order[r.band]))  # type: ignore[index]
+        rows = sorted(rows, key=lambda r: (_first_line(rows, r), order[str(r.band)]))
     _raise(sheet, problems)
     if not rows:
         raise ValueError(f"{sheet}: no sample rows")
@@ -297,7 +298,7 @@ def _missing_bands(rows: Sequence[SampleRow], bands: Sequence[str]) -> list[str]
     """A problem for every capture that lacks a row for some band."""
     have: dict[tuple[str, float, str], dict[str, int]] = {}
     for r in rows:
-        have.setdefault((r.material, r.thickness_mm, r.capture), {})[r.band] = r.line  # type: ignore[index]
+        have.setdefault((r.material, r.thickness_mm, r.capture), {})[str(r.band)] = r.line
     out = []
     for (m, t, c), got in have.items():
         missing = [b for b in bands if b not in got]
@@ -364,7 +365,8 @@ def load_calibration_sheet(path: str | Path, *, check_files: bool = True,
     for k in sorted(unknown):
         problems.append(f"{where[k]}: unknown key {k!r}")
     files: dict[str, Any] = {}
-    own = bands is not None and tuple(bands) != DEFAULT_BANDS
+    names = DEFAULT_BANDS if bands is None else tuple(bands)
+    own = names != DEFAULT_BANDS
     for k in ("colour_checker", "flat_field", "reflector"):
         value = data.get(k)
         if not value:
@@ -372,19 +374,19 @@ def load_calibration_sheet(path: str | Path, *, check_files: bool = True,
         if isinstance(value, dict):
             if not own:
                 problems.append(f"{where[k]}: {k} is given per band ({sorted(map(str, value))}), but the bands are "
-                                f"{list(bands or DEFAULT_BANDS)}: one colour raw gives them all; give one file")
+                                f"{list(names)}: one colour raw gives them all; give one file")
                 continue
-            unknown_b = [b for b in value if b not in bands]  # type: ignore[operator]
-            missing_b = [b for b in bands if b not in value]  # type: ignore[union-attr]
+            unknown_b = [b for b in value if b not in names]
+            missing_b = [b for b in names if b not in value]
             if unknown_b or missing_b:
                 problems.append(f"{where[k]}: {k} per band: " + "; ".join(
                     ([f"unknown band(s) {unknown_b}"] if unknown_b else [])
-                    + ([f"no file for band(s) {missing_b}"] if missing_b else [])) + f" (bands: {list(bands)})")  # type: ignore[arg-type]
+                    + ([f"no file for band(s) {missing_b}"] if missing_b else [])) + f" (bands: {list(names)})")
                 continue
-            files[k] = {b: _resolve(sheet, str(value[b])) for b in bands}  # type: ignore[union-attr]
-        elif own and len(bands) > 1:  # type: ignore[arg-type]
-            problems.append(f"{where[k]}: {k} is one file, but bands has {len(bands)}: {list(bands)}; give one "  # type: ignore[arg-type]
-                            f"monochrome raw per band ({k}: {{{bands[0]}: ..., {bands[1]}: ...}})")  # type: ignore[index]
+            files[k] = {b: _resolve(sheet, str(value[b])) for b in names}
+        elif own and len(names) > 1:
+            problems.append(f"{where[k]}: {k} is one file, but bands has {len(names)}: {list(names)}; give one "
+                            f"monochrome raw per band ({k}: {{{names[0]}: ..., {names[1]}: ...}})")
             continue
         else:
             files[k] = _resolve(sheet, str(value))
