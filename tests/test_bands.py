@@ -58,11 +58,14 @@ def test_bad_bands_are_refused_naming_the_key(change, message):
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"setup": {"reflector": {"albedo_source": "calibration"}}, "calibration_sheet": "SHEET"},
-     "setup.reflector.albedo_source: 'calibration' measures the camera's bands"),
-    ({"samples": "SHEET", "sample_input": "raw"}, "raw photographs give the camera's bands"),
+    ({"setup": {"reflector": {"albedo_source": "calibration"}}, "calibration_sheet": "SHEET", "bands": ["a", "b", "c", "d"]},
+     r"bands.0.wavelength_nm: band 'a' has no wavelength"),
+    ({"samples": "SHEET", "sample_input": "raw", "bands": ["a", "b", "c", "d"]}, r"bands.0.wavelength_nm"),
 ])
 def test_what_the_bands_allow_of_the_rest(tmp_path, change, message):
+    """A calibrated band other than R, G, B needs its wavelength (with it, raw captures and calibrated
+    albedos of any bands pass: the sheets give one raw per band, tests/test_raw_bands.py); volpath
+    renders any number of bands, three at a time."""
     sheet = tmp_path / "sheet.tsv"
     sheet.write_text("material\tthickness_mm\tcapture\tpath\n")
     data = copy.deepcopy(FOUR)
@@ -78,6 +81,7 @@ def test_what_the_bands_allow_of_the_rest(tmp_path, change, message):
         check_band_usage(cfg)
     check_band_usage(load_config(FOUR))  # the fast renderer with profile input and configured albedos
     check_band_usage(load_config({**FOUR, "render": {"integrator": "volpath"}}))  # volpath, three bands at a time
+    check_band_usage(load_config({**data, "bands": BANDS}))  # the same with the bands' wavelengths
 
 
 def test_rule_params_carry_the_bands_and_their_albedos():

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -33,6 +34,7 @@ __all__ = [
     "DEFAULT_BANDS",
     "band_names",
     "check_band_usage",
+    "uses_calibration",
     "GlassSlip",
     "Gel",
     "SampleSurface",
@@ -191,10 +193,13 @@ class _Section:
 @dataclass(frozen=True, kw_only=True)
 class Band:
     """One measured spectral band (a channel of the dictionary, the fit and the tables): its name and,
-    when known, its centre wavelength in nm (config ``bands``)."""
+    when known, its centre wavelength in nm, and the width (FWHM, nm) of its response about it, which
+    the colour-checker calibration of a band other than R, G, B weights the reference spectra by
+    (config ``bands``)."""
 
     name: str
     wavelength_nm: float | None
+    fwhm_nm: float
 
 
 #: The camera's own colour bands: what raw captures give, and the default of ``bands``.
@@ -801,15 +806,23 @@ def _check_finite(value: Any, key: str) -> None:
         raise ConfigError(f"{key}: {value!r} is not a finite number")
 
 
+@functools.lru_cache(maxsize=1)
+def _band_fwhm_default_nm() -> float:
+    """The schema's default ``fwhm_nm`` of a band (array items get no defaults filled in)."""
+    return float(_subschema("bands")["items"]["oneOf"][1]["properties"]["fwhm_nm"]["default"])
+
+
 def _bands(items: Sequence[Any]) -> tuple[Band, ...]:
     """The validated ``bands`` as records (a bare name has no wavelength)."""
+    fwhm_default = _band_fwhm_default_nm()
     out = []
     for item in items:
         if isinstance(item, str):
-            out.append(Band(name=item, wavelength_nm=None))
+            out.append(Band(name=item, wavelength_nm=None, fwhm_nm=fwhm_default))
         else:
             wl = item.get("wavelength_nm")
-            out.append(Band(name=str(item["name"]), wavelength_nm=None if wl is None else float(wl)))
+            out.append(Band(name=str(item["name"]), wavelength_nm=None if wl is None else float(wl),
+                            fwhm_nm=float(item.get("fwhm_nm", fwhm_default))))
     return tuple(out)
 
 
@@ -826,10 +839,17 @@ def _check_bands(raw: Mapping[str, Any]) -> None:
                               f"{list(names)}), got {len(refl[key])}: {list(refl[key])}")
 
 
+def uses_calibration(config: "Config") -> bool:
+    """Whether the measurement uses the calibration: raw captures (their reflectance scale), or the
+    calibrated reflector albedos."""
+    return (config.sample_input == "raw" and config.samples_path is not None) or config.albedo_source == "calibration"
+
+
 def check_band_usage(config: "Config") -> None:
-    """What the bands allow of the rest of the (whole) configuration: raw photographs and the
-    calibrated albedos give the camera's R, G, B only (volpath renders any number of bands, three at a
-    time: :func:`stepedge.render.band_groups`).
+    """What the bands allow of the rest of the (whole) configuration: colour raw photographs give the
+    camera's R, G, B, other bands come from monochrome raws (one per band, the sheets say which); the
+    colour-checker calibration of such bands needs each band's wavelength (volpath renders any number
+    of bands, three at a time: :func:`stepedge.render.band_groups`).
 
     Raises
     ------
@@ -839,14 +859,12 @@ def check_band_usage(config: "Config") -> None:
     names = band_names(config.bands)
     if names == DEFAULT_BANDS:
         return
-    if config.sample_input == "raw" and config.samples_path is not None:
-        raise ConfigError(f"bands: {list(names)} with sample_input 'raw': raw photographs give the camera's "
-                          f"bands {list(DEFAULT_BANDS)}; give other bands as profile CSVs (sample_input: "
-                          "profiles, one column per band)")
-    if config.albedo_source == "calibration":
-        raise ConfigError(f"setup.reflector.albedo_source: 'calibration' measures the camera's bands "
-                          f"{list(DEFAULT_BANDS)}, but bands is {list(names)}: give the albedos per band in "
-                          "setup.reflector.white_rgb and black_rgb (albedo_source: config)")
+    if uses_calibration(config):  # the colour checker is calibrated in these bands
+        for i, band in enumerate(config.bands):
+            if band.wavelength_nm is None:
+                raise ConfigError(f"bands.{i}.wavelength_nm: band {band.name!r} has no wavelength; the colour-checker "
+                                  "calibration of a band other than the camera's R, G, B weights the reference "
+                                  "spectra by a band of fwhm_nm about it ({name: ..., wavelength_nm: ...})")
 
 
 def _check_cross_keys(raw: Mapping[str, Any]) -> None:

@@ -66,6 +66,7 @@ __all__ = [
     "user_profile_on_record",
     "extract_profile",
     "extract_profile_from_file",
+    "stack_band_profiles",
     "CaptureAgreement",
     "capture_agreement",
     "check_capture_agreement",
@@ -499,15 +500,38 @@ def extract_profile(
 
 
 def extract_profile_from_file(path: str | Path, *, scale: ReflectanceScale, record: RecordGeometry,
-                              settings: ProfileSettings, flat_relative: np.ndarray | None = None) -> ExtractedProfile:
+                              settings: ProfileSettings, flat_relative: np.ndarray | None = None,
+                              bands: Sequence[str] | None = None) -> ExtractedProfile:
     """Load a raw capture and run :func:`extract_profile` on it; refuse a capture whose pixels are
-    mostly saturated (more than :data:`MAX_SATURATED_FRACTION`)."""
-    img = load_raw(path)
+    mostly saturated (more than :data:`MAX_SATURATED_FRACTION`), or that does not give ``bands`` (when
+    given: a colour raw gives R, G, B, a monochrome raw one band)."""
+    img = load_raw(path, bands=bands)
     if img.saturated_fraction > MAX_SATURATED_FRACTION:
         raise ValueError(f"{path}: {img.saturated_fraction:.0%} of the pixels are saturated (at most "
                          f"{MAX_SATURATED_FRACTION:.0%} are masked and averaged around): reduce the exposure")
     return extract_profile(img.rgb, scale=scale, record=record, settings=settings, flat_relative=flat_relative,
                            channel_offsets_px=img.channel_offsets_px, source=str(path))
+
+
+def _common_grid(profiles: Sequence[ExtractedProfile]) -> np.ndarray:
+    """The profiles' one pixel grid; refuse profiles on different grids, naming them."""
+    x = profiles[0].x_mm
+    for p in profiles[1:]:
+        if p.x_mm.shape != x.shape or not np.allclose(p.x_mm, x):
+            raise ValueError(f"{p.source}: profile grid differs from {profiles[0].source}")
+    return x
+
+
+def stack_band_profiles(profiles: Sequence[ExtractedProfile]) -> ExtractedProfile:
+    """One capture of several bands from the profiles of its bands' own raws (each extracted with its
+    own edge), their channels in the given order. The edge and crop are the bands' own, so the result
+    has none."""
+    if not profiles:
+        raise ValueError("no band profiles to stack")
+    x = _common_grid(profiles)
+    return ExtractedProfile(x_mm=x, rgb=np.concatenate([p.rgb for p in profiles], axis=1),
+                            se_rgb=np.concatenate([p.se_rgb for p in profiles], axis=1), edge=None,
+                            pixel_pitch_um=profiles[0].pixel_pitch_um, source=" + ".join(p.source for p in profiles))
 
 
 def _roughness_sd(rgb: np.ndarray) -> np.ndarray:
@@ -640,10 +664,7 @@ def combine_captures(profiles: Sequence[ExtractedProfile], thickness_mm: float, 
     """
     if not profiles:
         raise ValueError("no captures to combine")
-    x = profiles[0].x_mm
-    for p in profiles[1:]:
-        if p.x_mm.shape != x.shape or not np.allclose(p.x_mm, x):
-            raise ValueError(f"{p.source}: profile grid differs from {profiles[0].source}")
+    x = _common_grid(profiles)
     stack = np.stack([p.rgb for p in profiles])
     mean = stack.mean(axis=0)
     n = len(profiles)
