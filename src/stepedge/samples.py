@@ -279,19 +279,16 @@ def load_sample_sheet(
             rows.append(SampleRow(material, t, capture, fpath, line, band))
     if per_band and bands is not None and not problems:
         problems += _missing_bands(rows, bands)
-        # the rows of a capture in band order, the captures in sheet order
+        # the rows of a capture in band order, the captures in sheet order (of their first rows)
         order = {b: i for i, b in enumerate(bands)}
-        rows = sorted(rows, key=lambda r: (_first_line(rows, r), order[str(r.band)]))
+        first: dict[tuple[str, float, str], int] = {}
+        for r in rows:
+            first.setdefault((r.material, r.thickness_mm, r.capture), r.line)
+        rows = sorted(rows, key=lambda r: (first[(r.material, r.thickness_mm, r.capture)], order[str(r.band)]))
     _raise(sheet, problems)
     if not rows:
         raise ValueError(f"{sheet}: no sample rows")
     return SampleSheet(sheet, tuple(rows))
-
-
-def _first_line(rows: Sequence[SampleRow], row: SampleRow) -> int:
-    """The first line of the capture ``row`` belongs to."""
-    return min(r.line for r in rows if (r.material, r.thickness_mm, r.capture) == (row.material, row.thickness_mm,
-                                                                                   row.capture))
 
 
 def _missing_bands(rows: Sequence[SampleRow], bands: Sequence[str]) -> list[str]:

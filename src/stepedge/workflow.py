@@ -146,8 +146,7 @@ class Plan:
             out["sample_sheet"] = sorted({files[0] for files in self.material_files.values()})
             role = "profiles" if self.config.sample_input == "profiles" else "captures"
             out[role] = [p for m in self.materials for p in self.material_files[m][1:]]
-        calibrated = self.config.sample_input == "raw" or self.config.albedo_source == "calibration"
-        if self.calibration_files and calibrated:
+        if self.calibration_files and uses_calibration(self.config):
             out.update({("calibration_sheet" if k == "sheet" else k): v for k, v in self.calibration_files.items()})
         return out
 

@@ -83,7 +83,16 @@ def mitsuba_media(result: MeasurementResult, which: Which = "constrained",
 def spectrum_pairs(wavelengths_nm: Sequence[float], values: Sequence[float]) -> list[tuple[float, float]]:
     """``(wavelength_nm, value)`` pairs in increasing wavelength, the first and last value held out to
     :data:`SPECTRAL_RANGE_NM` (Mitsuba 3's and pbrt-v4's sampled range; both take a piecewise-linear
-    spectrum as linear between its wavelengths, and pbrt-v4 as 0 outside them)."""
+    spectrum as linear between its wavelengths, and pbrt-v4 as 0 outside them).
+
+    Raises
+    ------
+    ValueError
+        If two bands share a wavelength (a spectrum needs distinct ones).
+    """
+    if len(set(map(float, wavelengths_nm))) != len(wavelengths_nm):
+        raise ValueError(f"bands: two bands share a wavelength_nm ({sorted(map(float, wavelengths_nm))}); a spectrum "
+                         "needs distinct ones")
     pairs = sorted((float(w), float(v)) for w, v in zip(wavelengths_nm, values))
     lo, hi = SPECTRAL_RANGE_NM
     if pairs[0][0] > lo:
@@ -116,8 +125,6 @@ def mitsuba_spectral_media(result: MeasurementResult, wavelengths_nm: Mapping[st
         if missing:
             raise ValueError(f"bands: {missing} have no wavelength_nm; a spectrum needs every band's centre wavelength")
         wl = [float(wavelengths_nm[f.channel]) for f in fits]
-        if len(set(wl)) != len(wl):
-            raise ValueError(f"bands: two bands share a wavelength_nm ({sorted(wl)}); a spectrum needs distinct ones")
         sigma_t = [f.medium.mu_per_mm * scene_unit_mm for f in fits]
         scale = max(sigma_t)
         media[mat] = {"type": "homogeneous", "scale": scale,

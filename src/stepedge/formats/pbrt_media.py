@@ -64,12 +64,10 @@ def pbrt_media(result: MeasurementResult, which: Which = "constrained", scene_un
     Raises
     ------
     ValueError
-        A non-positive scene unit, a material whose channels have different g (pbrt's homogeneous
-        medium takes one HG g: export the constrained fits), or two bands sharing a wavelength.
+        A non-positive scene unit, or a material whose channels have different g (pbrt's homogeneous
+        medium takes one HG g: export the constrained fits).
     """
     wl = spectral_wavelengths(result, wavelengths_nm, which)
-    if wl is not None and len(set(wl.values())) != len(wl):
-        raise ValueError(f"bands: two bands share a wavelength_nm ({sorted(wl.values())}); a spectrum needs distinct ones")
     out = {}
     for mat, fits in fits_by_material(result, which, scene_unit_mm, "pbrt-v4").items():
         groups = [(mat, fits)] if len(fits) == 3 or wl is not None else []
@@ -104,7 +102,14 @@ def _coefficient(name: str, m: Mapping[str, Any]) -> str:
 
 def pbrt_text(result: MeasurementResult, which: Which = "constrained", scene_unit_mm: float = 1.0,
               wavelengths_nm: Mapping[str, float | None] | None = None) -> str:
-    """The pbrt-v4 file of :func:`pbrt_media` (module docstring)."""
+    """The pbrt-v4 file of :func:`pbrt_media` (module docstring).
+
+    Raises
+    ------
+    ValueError
+        As :func:`pbrt_media`, and for two bands sharing a wavelength
+        (:func:`stepedge.formats.media.spectrum_pairs`).
+    """
     media = pbrt_media(result, which, scene_unit_mm, wavelengths_nm)
     wl = spectral_wavelengths(result, wavelengths_nm, which)
     head = [

@@ -64,9 +64,8 @@ def calibrate_stage(config_data: Mapping[str, Any], calibration_json: str | Path
     config = load_config(config_data)
     if config.calibration_sheet_path is None:
         raise ValueError("calibration_sheet: no calibration sheet configured")
-    own = None if band_names(config.bands) == DEFAULT_BANDS else config.bands
     sheet = load_calibration_sheet(config.calibration_sheet_path, bands=band_names(config.bands))
-    cal = calibrate_from_sheet(sheet, config.calibration, own)
+    cal = calibrate_from_sheet(sheet, config.calibration, config.bands)
     cal_dict = calibration_to_dict(cal)
     with atomic_output(flat_field_npz) as tmp_npz, atomic_output(calibration_json) as tmp_json:
         # np.savez appends .npz to names without it; the temporary name keeps the suffix
