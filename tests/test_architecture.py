@@ -18,7 +18,7 @@ PKG = REPO / "src" / "stepedge"
 #: ``config`` package); a module may import only modules of its own layer or below.
 LAYERS = ["values", "render", "capture", "fit", "studies", "formats", "plots", "pipeline"]
 #: Modules allowed to import Mitsuba or Dr.Jit.
-RENDERERS = {"render.scene", "render.volpath", "render.fastpath"}
+RENDERERS = {"render.scene", "render.volpath", "render.fastpath", "render.microfacet"}
 #: At most this many modules sit directly in the package (its ``__init__`` aside).
 MAX_TOP_LEVEL_MODULES = 8
 

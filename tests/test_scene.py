@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from stepedge.config import load_config
 from stepedge.medium import Medium
+from stepedge.render.microfacet import PLUGIN
 from stepedge.render.scene import make_scene, ring_bitmap, select_variant
 from stepedge.render.setup import COATING, reflector_base_clearance_mm, stack_interfaces, white_reference
 from stepedge.render.volpath import RecordRenderer
@@ -45,7 +48,15 @@ def test_a_glossy_reflector_adds_its_coating_under_the_gel():
     assert reflector_base_clearance_mm(cfg.setup) == 0.01
     select_variant()
     d = make_scene(cfg.setup, t_mm=0.5, medium=Medium(mu_per_mm=1.0, alpha=0.5, g=0.0), max_depth=8)
-    assert d[COATING]["bsdf"]["type"] == "roughdielectric" and d["reflector_white"]["bsdf"]["type"] == "diffuse"
+    assert d[COATING]["bsdf"]["type"] == PLUGIN and d["reflector_white"]["bsdf"]["type"] == "diffuse"
+    assert d[COATING]["bsdf"]["alpha"] == 0.15 and d["gel_sample"]["bsdf"]["type"] == "dielectric"
+    single = make_scene(
+        dataclasses.replace(cfg.setup, interfaces="single_scattering"),
+        t_mm=0.5,
+        medium=Medium(mu_per_mm=1.0, alpha=0.5, g=0.0),
+        max_depth=8,
+    )
+    assert single[COATING]["bsdf"]["type"] == "roughdielectric"
     plastic = make_scene(
         cfg.setup, t_mm=0.5, medium=Medium(mu_per_mm=1.0, alpha=0.5, g=0.0), max_depth=8, reflector_model="roughplastic"
     )

@@ -313,6 +313,11 @@ properties:
         type: number
         exclusiveMinimum: 0
         default: 200.0
+      interfaces:
+        description: "How a rough interface (the reflector's coating, the sample's faces) scatters light: multiple_scattering (the default) samples the multiple-scattering Smith GGX microsurface exactly (Heitz et al. 2016's random walk, stepedge.render.microfacet), which conserves energy, so a lossless stack reflects all the light it gets; single_scattering is Mitsuba's roughdielectric, a single-scattering microfacet model that drops the light that would scatter more than once among the microfacets (19 % of it in the paper's stack), as the paper's own simulations did. Smooth interfaces are the same either way."
+        type: string
+        enum: [multiple_scattering, single_scattering]
+        default: multiple_scattering
   grid:
     description: The dictionary's sampling of (mu, alpha, g, t) (Sect. 5.3). Each list is strictly increasing.
     type: object

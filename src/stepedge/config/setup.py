@@ -99,6 +99,8 @@ class Setup(Section):
     illumination: Illumination
     record: RecordGeometry
     lateral_extent_mm: float
+    #: how a rough interface scatters: "multiple_scattering" (energy-conserving) or "single_scattering"
+    interfaces: str
 
     @classmethod
     def from_section(cls, section: Mapping[str, Any] | None = None) -> Setup:

@@ -24,7 +24,8 @@ CUDA variants): an orthographic camera ray straight down at x = 0 into the layer
 glossy, gel/sample, sample/gel, gel/glass, glass/air) are intersected analytically: a lane knows the
 layer it is in, so its next plane is the one below or above it, at ``(z_plane - z) / d_z``. Hits
 beyond the layers' lateral extent (``setup.lateral_extent_mm``) miss, as in the scene. At a plane the
-lane calls that plane's own Mitsuba BSDF (``dielectric``, ``roughdielectric``, ``diffuse``; the same
+lane calls that plane's own Mitsuba BSDF (``dielectric``, the rough interfaces of
+:mod:`stepedge.render.microfacet` or ``roughdielectric``, ``diffuse``; the same
 dicts as the volpath scene, :mod:`stepedge.render.scene`) through a BSDF pointer array. In the sample layer
 Mitsuba's homogeneous medium samples the free flight (``sample_interaction``, sigma_t = mu) and its
 HG phase function the new direction. Stock ``volpath`` (and this renderer before) pays a full

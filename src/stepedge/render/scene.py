@@ -1,6 +1,7 @@
 """Mitsuba 3 scene factory for the virtual measurement setup (paper Sect. 4.1, Fig. 3), in millimetres.
 
-With :mod:`stepedge.render.volpath` and :mod:`stepedge.render.fastpath` the only modules that import Mitsuba, and
+With :mod:`stepedge.render.volpath`, :mod:`stepedge.render.fastpath` and :mod:`stepedge.render.microfacet` (the rough
+interfaces) the only modules that import Mitsuba, and
 the one place where the variant is chosen (:func:`select_variant`). :func:`make_scene` returns a plain dict for
 ``mi.load_dict``; a scene is loaded once per job and then updated through ``mi.traverse`` with
 :func:`update_scene` (loading scenes repeatedly leaks memory).
@@ -30,6 +31,7 @@ import numpy as np
 
 from stepedge.config import RING_RESOLUTION_DEG, Setup
 from stepedge.medium import Medium
+from stepedge.render import microfacet
 from stepedge.render.setup import COATING, Interface, stack_interfaces, stack_top_mm
 
 __all__ = [
@@ -171,8 +173,18 @@ def ring_bitmap(theta_min_deg: float, theta_max_deg: float) -> np.ndarray:
 
 
 def interface_bsdf(itf: Interface) -> dict[str, Any]:
-    """The BSDF dict of one dielectric interface: smooth, or GGX-rough with the interface's roughness."""
+    """The BSDF dict of one dielectric interface: smooth, or GGX-rough with the interface's roughness,
+    as the energy-conserving multiple-scattering microsurface (:mod:`stepedge.render.microfacet`,
+    registered with Mitsuba here) or Mitsuba's single-scattering ``roughdielectric``."""
     if itf.rough:
+        if itf.microfacet == "multiple_scattering":
+            microfacet.register()
+            return {
+                "type": microfacet.PLUGIN,
+                "alpha": itf.roughness,
+                "int_ior": itf.ior_below,
+                "ext_ior": itf.ior_above,
+            }
         return {
             "type": "roughdielectric",
             "distribution": "ggx",

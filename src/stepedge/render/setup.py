@@ -31,6 +31,8 @@ class Interface:
     medium_below: bool
     medium_above: bool
     roughness: float
+    #: a rough interface's microfacet model: "multiple_scattering" (energy-conserving) or "single_scattering"
+    microfacet: str = "multiple_scattering"
 
     @property
     def rough(self) -> bool:
@@ -55,6 +57,7 @@ def stack_interfaces(setup: Setup, thickness_mm: float) -> tuple[Interface, ...]
                 medium_below=False,
                 medium_above=False,
                 roughness=refl.roughness,
+                microfacet=setup.interfaces,
             ),
         )
     z0 = zc + gel.thickness_mm
@@ -71,6 +74,7 @@ def stack_interfaces(setup: Setup, thickness_mm: float) -> tuple[Interface, ...]
             medium_below=False,
             medium_above=True,
             roughness=r,
+            microfacet=setup.interfaces,
         ),
         Interface(
             name="sample_gel",
@@ -80,6 +84,7 @@ def stack_interfaces(setup: Setup, thickness_mm: float) -> tuple[Interface, ...]
             medium_below=True,
             medium_above=False,
             roughness=r,
+            microfacet=setup.interfaces,
         ),
         Interface(
             name="gel_glass",
