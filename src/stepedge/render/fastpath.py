@@ -64,7 +64,7 @@ of ``render.paths_per_set / render.passes`` paths, each with its own seed.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -75,10 +75,14 @@ from stepedge.config import RenderSettings, Setup
 from stepedge.medium import Medium
 from stepedge.render.mc_error import pass_statistics
 from stepedge.render.scene import interface_bsdf, light_dict, medium_dict, reflector_bsdf, select_variant
-from stepedge.render.setup import stack_interfaces, white_reference
+from stepedge.render.setup import Interface, stack_interfaces, white_reference
 from stepedge.seeds import pass_seed
 
 __all__ = ["FastPathError", "PathSet", "SetResult", "FastTracer", "FastRenderer", "accumulate", "events_per_path"]
+
+
+#: The interfaces a tracer's stack has for a sample thickness (mm), bottom to top
+Stack = Callable[[Setup, float], tuple[Interface, ...]]
 
 
 def events_per_path(mu_t: float, max_depth: int) -> float:
@@ -175,10 +179,11 @@ class FastTracer:
     """Loads the plugins of the virtual setup once (reflector base albedo 1) and traces path sets for
     any (t, g, mu) through the analytic layer stack."""
 
-    def __init__(self, setup: Setup, settings: RenderSettings) -> None:
+    def __init__(self, setup: Setup, settings: RenderSettings, *, stack: Stack = stack_interfaces) -> None:
         import mitsuba as mi
 
         self.setup = setup
+        self.stack = stack
         self.settings = settings
         self.variant = select_variant(settings.variant)
         if self.variant == "scalar_rgb":
@@ -188,14 +193,16 @@ class FastTracer:
         if self.variant.startswith("llvm"):
             dr.set_thread_count(settings.threads)
         self._mi, self._dr = mi, dr
-        interfaces = stack_interfaces(setup, 1.0)
+        interfaces = stack(setup, 1.0)
         # plane 0 is the reflector's base (albedo 1: it is factored out), planes 1.. the interfaces;
         # layer r lies between planes r - 1 and r, layer n_planes is the air above the stack
         self._bsdfs = [mi.load_dict(reflector_bsdf(setup, (1.0, 1.0, 1.0)))]
         self._bsdfs += [mi.load_dict(interface_bsdf(itf)) for itf in interfaces]
         self._bsdf_ptrs = mi.BSDFPtr(self._bsdfs)
         self.n_planes = len(self._bsdfs)
-        self.sample_layer = 1 + [i.name for i in interfaces].index("sample_gel")
+        names = [i.name for i in interfaces]
+        # a stack without the sample (the bare print in air) has no layer with a medium
+        self.sample_layer = 1 + names.index("sample_gel") if "sample_gel" in names else self.n_planes + 1
         self.medium = mi.load_dict(medium_dict(Medium(mu_per_mm=1.0, alpha=1.0, g=0.0)))
         self._medium_params = mi.traverse(self.medium)
         self.emitter = mi.load_dict(light_dict(setup))
@@ -207,7 +214,7 @@ class FastTracer:
         """Set the slab's thickness and medium (albedo 1: it is factored out of the paths); all three
         enter the kernel as opaque values."""
         mi, dr = self._mi, self._dr
-        z = [0.0] + [itf.z_mm for itf in stack_interfaces(self.setup, t_mm)]
+        z = [0.0] + [itf.z_mm for itf in self.stack(self.setup, t_mm)]
         self._z = mi.Float(z)
         dr.make_opaque(self._z)
         self._medium_params["sigma_t.value.value"] = dr.opaque(mi.Float, float(mu_per_mm))
