@@ -39,7 +39,8 @@ __all__ = [
     "solve_base_albedo",
 ]
 
-#: Paths and passes of the bare print's response: a standard error of about 5e-4 on R(1) under the ring (an escaping path sees the ring or not).
+#: Paths and passes of the bare print's response: a standard error of about 5e-4 on R(1) under the
+#: ring (an escaping path sees the ring or not).
 IN_AIR_PATHS = 1 << 22
 IN_AIR_PASSES = 16
 
