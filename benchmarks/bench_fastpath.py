@@ -21,7 +21,12 @@
    one small set in a fresh process with ``HOME`` pointing at an empty folder, minus the same job on
    the warm cache's set time), in core-hours on this machine.
 
-    .venv/bin/python benchmarks/bench_fastpath.py [--spp 1024] [--threads 2]
+4. **Rough interfaces**: path sets of the paper's setup with the energy-conserving interfaces
+   (``setup.interfaces: multiple_scattering``) and Mitsuba's single-scattering ``roughdielectric``
+   side by side: seconds per set, the ratio, and how much brighter a record is with the light the
+   single-scattering model drops.
+
+    .venv/bin/python benchmarks/bench_fastpath.py [--spp 1024] [--threads 2] [--sections rough dictionary]
 """
 
 from __future__ import annotations
@@ -264,6 +269,48 @@ def paper_dictionary(args, data, n_set_needed: float) -> None:
     )
 
 
+def rough_interfaces(args, data) -> None:
+    """The cost of energy-conserving rough interfaces: path sets of the paper's setup with
+    ``setup.interfaces`` multiple_scattering (the default) and single_scattering (Mitsuba's
+    roughdielectric), side by side in this run, best of 3 alternating rounds."""
+    renderers = {}
+    for mode in ("multiple_scattering", "single_scattering"):
+        d = {**data, "setup": {**data["setup"], "interfaces": mode}}
+        cfg = load_config(d)
+        lanes = cfg.render.paths_per_set // cfg.render.passes
+        scan = dataclasses.replace(cfg.render, paths_per_set=4 * lanes, passes=4, threads=args.threads)
+        renderers[mode] = FastRenderer(cfg.setup, scan, cfg.grid.alpha)
+        renderers[mode].render_set(t_mm=0.5, g=0.4, mu_per_mm=2.0, seed=0)  # compile outside the timing
+    print(
+        f"4. rough interfaces, paper setup: a path set of {scan.paths_per_set} paths (4 passes of {lanes}), "
+        f"{args.threads} threads, best of 3; multiple_scattering (energy-conserving walk) vs single_scattering "
+        "(roughdielectric)"
+    )
+    head = f"{'set (t, mu, g 0.4)':20s} {'multiple s':>10s} {'single s':>9s} {'ratio':>6s}"
+    print(f"{head} {'record (alpha 0.99) m/s':>24s}")
+    total = {mode: 0.0 for mode in renderers}
+    for t, mu in ((0.5, 1.0), (0.5, 4.0), (1.0, 14.0), (1.0, 30.0)):
+        best = {mode: np.inf for mode in renderers}
+        level = {}
+        for rep in range(3):
+            for mode, fr in renderers.items():
+                t0 = time.perf_counter()
+                res = fr.render_set(t_mm=t, g=0.4, mu_per_mm=mu, seed=40 + rep)
+                best[mode] = min(best[mode], time.perf_counter() - t0)
+                ia = int(np.argmin(np.abs(np.array(fr.alphas) - 0.99)))
+                level[mode] = float(res.mean[ia].mean())
+        for mode in renderers:
+            total[mode] += best[mode]
+        m, s = best["multiple_scattering"], best["single_scattering"]
+        lv = level["multiple_scattering"] / level["single_scattering"]
+        print(f"{f't {t}, mu {mu:g}':20s} {m:10.2f} {s:9.2f} {m / s:6.2f} {lv:24.3f}")
+    ratio = total["multiple_scattering"] / total["single_scattering"]
+    print(f"   cost ratio over these sets (multiple / single scattering interfaces): {ratio:.2f}")
+
+
+SECTIONS = ("efficiency", "events", "dictionary", "rough")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spp", type=int, default=1024, help="volpath samples per pixel")
@@ -275,11 +322,22 @@ def main() -> None:
     )
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--event-paths", type=int, default=1 << 16, help="paths of the cost-per-event comparison")
+    ap.add_argument(
+        "--sections",
+        nargs="+",
+        choices=SECTIONS,
+        default=list(SECTIONS),
+        help="what to run (the dictionary's cost takes the efficiency table's paths per set, or the paper's)",
+    )
     args = ap.parse_args()
     data = _paper_config(args.threads)
-    n_set = efficiency(args, data)
-    cost_per_event(args)
-    paper_dictionary(args, data, n_set)
+    n_set = efficiency(args, data) if "efficiency" in args.sections else float(data["render"]["paths_per_set"])
+    if "events" in args.sections:
+        cost_per_event(args)
+    if "dictionary" in args.sections:
+        paper_dictionary(args, data, n_set)
+    if "rough" in args.sections:
+        rough_interfaces(args, data)
 
 
 if __name__ == "__main__":
