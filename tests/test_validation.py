@@ -1,6 +1,15 @@
 """The measurement on data it did not make: profiles of off-grid media rendered by stock Mitsuba volpath
 in an independently written scene (tests/data/validation/), fitted through the profile-CSV input of the
-real workflow against a fast-renderer dictionary. The truth must lie inside the reported intervals."""
+real workflow against a fast-renderer dictionary. The truth must lie inside the reported intervals.
+
+The independent scene is the ideal setup (Lambertian print, smooth faces) on purpose: stock volpath can
+be the reference only where its interfaces are the project's. On rough interfaces Mitsuba's stock
+``roughdielectric`` is a single-scattering microfacet model that drops energy (19 % of a lossless
+stack's light in the paper's configuration), while both renderers here use the energy-conserving
+walk of ``stepedge.render.microfacet``. Rough stacks are therefore validated against invariants and
+the smooth limit instead: the white furnace and the walk's reciprocity and Fresnel limit
+(tests/test_microfacet.py), and the fast renderer against volpath on the same rough stack
+(tests/test_fastpath.py)."""
 
 from __future__ import annotations
 
