@@ -83,35 +83,40 @@ def _walk(mi: Any, dr: Any, wi: Any, eta: Any, alpha: Any, rng: Any, active: Any
         h_new = dr.select(down, inv_c1(u * c1(h)), dr.select(flat, h, h_hit))
         return h_new, leave
 
-    def body(wr: Any, hr: Any, outside: Any, go: Any, order: Any, ok: Any, rng: Any) -> tuple[Any, ...]:
-        sign = dr.select(outside, 1.0, -1.0)
-        # the inside of the microsurface is the upper side of the mirrored one
-        h_new, leave = next_height(wr * sign, hr * sign, rng.next_float32())
-        hr = dr.select(go & ~leave, h_new * sign, hr)
-        go &= ~leave
-        # a microfacet hit: a visible normal, then reflect or refract with Fresnel's probability
+    def scatter(wr: Any, hr: Any, outside: Any, go: Any, rng: Any) -> tuple[Any, Any]:
+        """A microfacet hit of the ray ``wr`` on the side ``outside``: a visible normal, then reflect or
+        refract with Fresnel's probability (Heitz et al. 2016, supplemental, ``samplePhaseFunction``)."""
+        sign = dr.select(outside, 1.0, -1.0)  # the inside of the microsurface is the upper side of the mirrored one
         wi_ = -wr
         eta_ = dr.select(outside, eta, dr.rcp(eta))
-        u1, u2 = rng.next_float32(), rng.next_float32()
+        u1, u2 = rng.next_float32(go), rng.next_float32(go)
         wm = sample_vndf_ggx(mi, dr, wi_ * sign, u1, u2, alpha) * sign
-        cos_i = dr.dot(wi_, wm)
-        f, cos_t, _, eta_ti = mi.fresnel(dr.abs(cos_i), eta_)
-        reflect = rng.next_float32() < f
-        wo_r = mi.reflect(wi_, wm)
-        wo_t = dr.normalize(mi.refract(wi_, wm, cos_t, eta_ti))
-        wo = dr.select(reflect, wo_r, wo_t)
+        f, cos_t, _, eta_ti = mi.fresnel(dr.abs(dr.dot(wi_, wm)), eta_)
+        reflect = rng.next_float32(go) < f
+        wo = dr.select(reflect, mi.reflect(wi_, wm), dr.normalize(mi.refract(wi_, wm, cos_t, eta_ti)))
+        return wo, dr.select(reflect, outside, ~outside)
+
+    def body(wr: Any, hr: Any, outside: Any, go: Any, order: Any, ok: Any, rng: Any) -> tuple[Any, ...]:
+        # the hit at height hr, then the next height on the new direction, or the exit
+        wo, out_new = scatter(wr, hr, outside, go, rng)
         wr = dr.select(go, wo, wr)
-        outside = dr.select(go & ~reflect, ~outside, outside)
+        outside = dr.select(go, out_new, outside)
         order = dr.select(go, order + 1, order)
+        sign = dr.select(outside, 1.0, -1.0)
+        h_new, leave = next_height(wr * sign, hr * sign, rng.next_float32(go))
+        hr = dr.select(go & ~leave, h_new * sign, hr)
+        go &= ~leave
         bad = go & ((order >= MAX_ORDER) | ~dr.isfinite(hr) | ~dr.isfinite(wr.z))
         ok &= ~bad
         go &= ~bad
         return wr, hr, outside, go, order, ok, rng
 
-    n = dr.width(wi)
     wr0 = -wi
-    hr0 = dr.full(mi.Float, 1.0 + 0.998, n)  # above the microsurface (Heitz: 1 + invC1(0.999))
-    state = (wr0, hr0, mi.Bool(True), mi.Bool(active), mi.UInt32(0), mi.Bool(True), rng)
+    # the first hit: a ray from above the microsurface (Heitz: height 1 + invC1(0.999)) always hits it
+    hr0, _ = next_height(wr0, mi.Float(1.0 + 0.998), rng.next_float32(active))
+    # the first interaction outside the loop: most walks end after it (a packet of lanes that all did
+    # never enters the loop)
+    state = body(wr0, hr0, mi.Bool(True), mi.Bool(active), mi.UInt32(0), mi.Bool(True), rng)
     wr, _, outside, _, _, ok, _ = dr.while_loop(
         state,
         lambda wr, hr, outside, go, order, ok, rng: go,
