@@ -73,6 +73,7 @@ from scipy import sparse
 
 from stepedge.config import RenderSettings, Setup
 from stepedge.medium import Medium
+from stepedge.render import microfacet
 from stepedge.render.mc_error import pass_statistics
 from stepedge.render.scene import interface_bsdf, light_dict, medium_dict, reflector_bsdf, select_variant
 from stepedge.render.setup import Interface, stack_interfaces, white_reference
@@ -197,7 +198,18 @@ class FastTracer:
         # plane 0 is the reflector's base (albedo 1: it is factored out), planes 1.. the interfaces;
         # layer r lies between planes r - 1 and r, layer n_planes is the air above the stack
         self._bsdfs = [mi.load_dict(reflector_bsdf(setup, (1.0, 1.0, 1.0)))]
-        self._bsdfs += [mi.load_dict(interface_bsdf(itf)) for itf in interfaces]
+        walk = [itf.rough and itf.microfacet == "multiple_scattering" for itf in interfaces]
+        shared = None
+        if any(walk):
+            # one walk instance for every energy-conserving rough plane, its parameters per plane
+            first = interfaces[walk.index(True)]
+            shared = microfacet.plane_table(
+                mi.load_dict(interface_bsdf(first)),
+                [0.0] + [itf.roughness for itf in interfaces],
+                [1.0] + [itf.ior_below / itf.ior_above for itf in interfaces],
+            )
+        self._shared_walk = shared is not None
+        self._bsdfs += [shared if w else mi.load_dict(interface_bsdf(itf)) for w, itf in zip(walk, interfaces)]
         self._bsdf_ptrs = mi.BSDFPtr(self._bsdfs)
         self.n_planes = len(self._bsdfs)
         names = [i.name for i in interfaces]
@@ -323,6 +335,8 @@ class FastTracer:
         si.n = loop.frame.n
         si.sh_frame = loop.frame
         si.wi = -d
+        if self._shared_walk:
+            si.prim_index = plane  # the shared walk's plane (microfacet.plane_table)
         bsdf = dr.gather(mi.BSDFPtr, self._bsdf_ptrs, plane, surface)
         # a base hit: record the lateral position (albedo factored out)
         loop.hits.record(dr, mi, surface & (plane == 0), ph.x)

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["PLUGIN", "MAX_ORDER", "register", "lambda_ggx", "sample_vndf_ggx"]
+__all__ = ["PLUGIN", "MAX_ORDER", "register", "plane_table", "sample_walk", "lambda_ggx", "sample_vndf_ggx"]
 
 #: Name under which the BSDF is registered with Mitsuba.
 PLUGIN = "stepedge_walk_dielectric"
@@ -77,9 +77,12 @@ def _walk(mi: Any, dr: Any, wi: Any, eta: Any, alpha: Any, rng: Any, active: Any
         lam = lambda_ggx(dr, w, alpha)
         up, down = w.z > 0.9999, w.z < -0.9999
         flat = dr.abs(w.z) < 1e-4
-        g1 = dr.select(w.z > 0.0, dr.power(c1(h), lam), 0.0)
-        leave = up | (~down & ~flat & (u > 1.0 - g1))
-        h_hit = inv_c1(c1(h) / dr.power(dr.maximum(1.0 - u, 1e-30), 1.0 / lam))
+        # in logarithms: G1 = C1(h)^Lambda (0 downwards), leave when u > 1 - G1, else the hit's height
+        # from C1(h_hit) = C1(h) / (1 - u)^(1 / Lambda)
+        log_c1 = dr.log(dr.maximum(c1(h), 1e-30))
+        log_u = dr.log(dr.maximum(1.0 - u, 1e-30))
+        leave = up | (~down & ~flat & (w.z > 0.0) & (log_u < lam * log_c1))
+        h_hit = inv_c1(dr.exp(log_c1 - log_u / lam))
         h_new = dr.select(down, inv_c1(u * c1(h)), dr.select(flat, h, h_hit))
         return h_new, leave
 
@@ -127,6 +130,49 @@ def _walk(mi: Any, dr: Any, wi: Any, eta: Any, alpha: Any, rng: Any, active: Any
     return wr, outside, ok
 
 
+def sample_walk(
+    mi: Any, dr: Any, wi: Any, eta: Any, alpha: Any, sample1: Any, sample2: Any, active: Any, *, radiance: bool = True
+) -> tuple[Any, Any, Any, Any]:
+    """Sample the interface for the direction ``wi`` (local frame, normal +z; either side): the exit
+    direction, its weight (1, times the radiance scaling of a net refraction when ``radiance``; 0 for a
+    walk that failed), the relative IOR crossed (1 for a reflection, as Mitsuba's ``BSDFSample3f.eta``)
+    and whether it was reflected. ``eta`` is the IOR below over the IOR above, ``alpha`` the GGX
+    roughness; both may differ per lane. What the registered BSDF does, callable without it (the fast
+    renderer calls it for every rough plane at once)."""
+    front = wi.z > 0.0
+    eta_i = dr.select(front, eta, dr.rcp(eta))  # the IOR across the side the light comes from
+    wi_up = mi.Vector3f(wi.x, wi.y, dr.abs(wi.z))
+    # the walk's own random numbers, from the sampler's three
+    b1 = dr.reinterpret_array(mi.UInt32, mi.Float(sample1))
+    b2 = dr.reinterpret_array(mi.UInt32, mi.Float(sample2.x))
+    b3 = dr.reinterpret_array(mi.UInt32, mi.Float(sample2.y))
+    rng = mi.PCG32()
+    rng.seed(mi.UInt64(b1) << 32 | mi.UInt64(b2), mi.UInt64(b3))
+    wo_up, outside, ok = _walk(mi, dr, wi_up, eta_i, alpha, rng, active)
+    wo = mi.Vector3f(wo_up.x, wo_up.y, dr.select(front, wo_up.z, -wo_up.z))
+    weight = mi.Float(1.0)
+    if radiance:
+        # radiance is scaled by the solid angle's compression across a net refraction
+        weight = dr.select(outside, 1.0, dr.square(dr.rcp(eta_i)))
+    ok &= active & (wo.z * wi.z != 0.0) & ((wo.z * wi.z > 0.0) == outside)
+    return wo, dr.select(ok, weight, 0.0), dr.select(outside, 1.0, eta_i), outside
+
+
+def plane_table(bsdf: Any, roughness: list[float], eta: list[float]) -> Any:
+    """Make one loaded walk BSDF serve several planes: the plane ``i`` of a lane (its interaction's
+    ``prim_index``) has GGX roughness ``roughness[i]`` and relative IOR ``eta[i]`` (below over above).
+    The fast renderer calls one instance for all its rough planes, so that a packet of lanes at
+    different rough planes runs the walk once, not once per plane. The arrays are opaque (data, not
+    constants of the kernel)."""
+    import drjit as dr
+    import mitsuba as mi
+
+    table = (mi.Float(roughness), mi.Float(eta))
+    dr.make_opaque(*table)
+    bsdf.planes = table
+    return bsdf
+
+
 def register() -> None:
     """Register the BSDF with Mitsuba for the variant in use (once per variant)."""
     import drjit as dr
@@ -162,33 +208,36 @@ def register() -> None:
                 | mi.BSDFFlags.NonSymmetric,
             ]
             self.m_flags = flags
+            #: per-plane (roughness, relative IOR) arrays indexed by the interaction's ``prim_index``:
+            #: one instance then serves every rough plane of a stack (see :func:`plane_table`)
+            self.planes = None
 
         def sample(self, ctx: Any, si: Any, sample1: Any, sample2: Any, active: Any = True) -> tuple[Any, Any]:
-            wi = si.wi
-            front = wi.z > 0.0
-            eta = dr.select(front, mi.Float(self.eta), mi.Float(1.0 / self.eta))
-            wi_up = mi.Vector3f(wi.x, wi.y, dr.abs(wi.z))
-            # the walk's own random numbers, from the sampler's three
-            b1 = dr.reinterpret_array(mi.UInt32, mi.Float(sample1))
-            b2 = dr.reinterpret_array(mi.UInt32, mi.Float(sample2.x))
-            b3 = dr.reinterpret_array(mi.UInt32, mi.Float(sample2.y))
-            rng = mi.PCG32()
-            rng.seed(mi.UInt64(b1) << 32 | mi.UInt64(b2), mi.UInt64(b3))
-            wo_up, outside, ok = _walk(mi, dr, wi_up, eta, mi.Float(self.alpha), rng, active)
-            bs = dr.zeros(mi.BSDFSample3f)
-            bs.wo = mi.Vector3f(wo_up.x, wo_up.y, dr.select(front, wo_up.z, -wo_up.z))
-            bs.pdf = mi.Float(1.0)
-            bs.eta = dr.select(outside, 1.0, eta)
-            bs.sampled_type = dr.select(
-                outside, mi.UInt32(+mi.BSDFFlags.DeltaReflection), mi.UInt32(+mi.BSDFFlags.DeltaTransmission)
+            if self.planes is None:
+                eta, alpha = mi.Float(self.eta), mi.Float(self.alpha)
+            else:
+                eta = dr.gather(mi.Float, self.planes[1], si.prim_index, active)
+                alpha = dr.gather(mi.Float, self.planes[0], si.prim_index, active)
+            wo, weight, eta, reflected = sample_walk(
+                mi,
+                dr,
+                si.wi,
+                eta,
+                alpha,
+                sample1,
+                sample2,
+                active,
+                radiance=ctx.mode == mi.TransportMode.Radiance,
             )
-            bs.sampled_component = dr.select(outside, mi.UInt32(0), mi.UInt32(1))
-            weight = mi.Float(1.0)
-            if ctx.mode == mi.TransportMode.Radiance:
-                # radiance is scaled by the solid angle's compression across a net refraction
-                weight = dr.select(outside, 1.0, dr.square(dr.rcp(eta)))
-            ok &= active & (bs.wo.z * wi.z != 0.0) & ((bs.wo.z * wi.z > 0.0) == outside)
-            return bs, mi.Color3f(dr.select(ok, weight, 0.0))
+            bs = dr.zeros(mi.BSDFSample3f)
+            bs.wo = wo
+            bs.pdf = mi.Float(1.0)
+            bs.eta = eta
+            bs.sampled_type = dr.select(
+                reflected, mi.UInt32(+mi.BSDFFlags.DeltaReflection), mi.UInt32(+mi.BSDFFlags.DeltaTransmission)
+            )
+            bs.sampled_component = dr.select(reflected, mi.UInt32(0), mi.UInt32(1))
+            return bs, mi.Color3f(weight)
 
         def eval(self, ctx: Any, si: Any, wo: Any, active: Any = True) -> Any:
             return mi.Color3f(0.0)
