@@ -25,7 +25,12 @@ With ``--part roughness`` it prints instead how the coated print's roughness alo
 seen through the stack at a fixed base albedo (fast renderer): the black and white side of the
 record (t 0.5 mm, mu 1/mm, alpha 0.99, g 0.4) at GGX 0 (a bare Lambertian print), 0.1, 0.15 and 0.2.
 
+The coating model's rough interface is Mitsuba's single-scattering ``roughdielectric`` by default here
+(``--interfaces single_scattering``), as ``roughplastic`` is a single-scattering model too; the
+project's default interfaces conserve energy (``--interfaces multiple_scattering``).
+
     .venv/bin/python benchmarks/compare_reflector_models.py [--spp 32768] [--threads 2] [--part models|roughness]
+        [--interfaces single_scattering|multiple_scattering]
 """
 
 from __future__ import annotations
@@ -77,13 +82,14 @@ def _bare_print(setup, model: str, spp: int) -> tuple[float, float]:
     return float(image[x < -1.0].mean()), float(image[x > 1.0].mean())
 
 
-def roughness_alone(threads: int) -> None:
+def roughness_alone(threads: int, interfaces: str) -> None:
     data = yaml.safe_load(PAPER.read_text())
     data.update(samples=None, calibration_sheet=None)
+    data["setup"]["interfaces"] = interfaces
     data["render"].update(threads=threads, max_depth=1024, paths_per_set=1 << 21, passes=16)
     print(
         "coated print seen through the stack, record t 0.5 mm, mu 1/mm, alpha 0.99, g 0.4 (fast renderer, "
-        f"{1 << 21} paths), base albedo fixed: black / white side (stderr)"
+        f"{1 << 21} paths, {interfaces} interfaces), base albedo fixed: black / white side (stderr)"
     )
     for roughness in (0.0, 0.1, 0.15, 0.2):
         data["setup"]["reflector"]["roughness"] = roughness
@@ -103,12 +109,19 @@ def main() -> None:
     ap.add_argument("--spp", type=int, default=32768, help="volpath samples per pixel of the roughplastic records")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--part", choices=("models", "roughness"), default="models")
+    ap.add_argument(
+        "--interfaces",
+        choices=("single_scattering", "multiple_scattering"),
+        default="single_scattering",
+        help="the coating model's rough interface (roughplastic is a single-scattering model: compare like with like)",
+    )
     args = ap.parse_args()
     if args.part == "roughness":
-        roughness_alone(args.threads)
+        roughness_alone(args.threads, args.interfaces)
         return
     data = yaml.safe_load(PAPER.read_text())
     data.update(samples=None, calibration_sheet=None)
+    data["setup"]["interfaces"] = args.interfaces
     data["render"].update(
         spp=args.spp,
         spp_per_pass=min(args.spp, 1024),
