@@ -194,6 +194,7 @@ properties:
           sample_roughness: {description: Sample surface GGX roughness delta., type: number, minimum: 0, default: 0.02}
           sample_thickness: {description: Sample thickness delta in mm., type: number, minimum: 0, default: 0.02}
       reflector_roughness_base: {description: "Base reflector roughness of the reflector-roughness row only; null: setup.reflector.roughness. With a Lambertian base (0) the + side compares a bare print with a coated one; e.g. 0.15 (the paper's estimate) studies the roughness of a coated reflector.", type: ["number", "null"], minimum: 0, maximum: 1, default: null}
+      reflector_roughness_holds: {description: "What the reflector-roughness row holds fixed while the coating's roughness changes: measured (the print's reflectance factor in air, what a calibration finds: the base albedo under the coating is solved again at every roughness, so only the gloss changes) or base (the base albedo, so that a rougher coating also changes what the print reflects, as the study did before).", type: string, enum: [measured, base], default: measured}
       noise_correction: {description: "Remove each differential's Monte Carlo floor (Eq. 2 of a signal-free null difference from the two half-samples) in quadrature from both norms of Eq. 2 before normalising.", type: boolean, default: true}
       target:
         description: The profile distance to stay below, for the required accuracies (target / sensitivity, first order).

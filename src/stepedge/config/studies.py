@@ -63,6 +63,8 @@ class RobustnessSettings:
     perturbed: tuple[str, ...]
     deltas: Mapping[str, float]
     reflector_roughness_base: float | None
+    #: "measured": the row's base albedo is solved again at every roughness; "base": held fixed
+    reflector_roughness_holds: str
     noise_correction: bool
     target: RobustnessTarget
 

@@ -27,7 +27,10 @@ more per albedo variant. Gel thickness/IOR, reflector and sample roughness need 
 per (t, mu) and side (a tracer of their own), sample thickness one more per side (same tracer,
 slab moved). The reflector-roughness row can have a base of its own
 (``robustness.reflector_roughness_base``, e.g. the paper's 0.15 when the setup's reflector is
-Lambertian); that base is rendered with the same seeds.
+Lambertian); that base is rendered with the same seeds. Along that row the print is the same print
+(``robustness.reflector_roughness_holds: measured``, the default): its reflectance factor in air, what
+a calibration measures, is held fixed and the base albedo under the coating is solved again at every
+roughness (:class:`SamePrint`), so only the gloss changes; ``base`` holds the base albedo instead.
 
 Sides that a bound clamps to zero (e.g. a roughness of 0 cannot go down) are not rendered; their
 distance is 0 and their normalised distance NaN, and the sensitivity of the parameter is the mean of
@@ -332,6 +335,38 @@ def _render_groups(
     return results, stderrs, halves
 
 
+class SamePrint:
+    """Setups of another reflector roughness with the print's reflectance factor in air held fixed: the base
+    albedo under the coating solved again (:mod:`stepedge.render.bare_print`), each stack's response in air
+    rendered once."""
+
+    def __init__(self, render: RenderSettings) -> None:
+        self.render = render
+        self._responses: dict[Setup, Any] = {}
+
+    def response(self, setup: Setup) -> Any:
+        from stepedge.render.bare_print import in_air_response
+
+        unit = setup.unit_reflector()
+        if unit not in self._responses:
+            self._responses[unit] = in_air_response(setup, self.render)
+        return self._responses[unit]
+
+    def same_print(self, reference: Setup, setup: Setup) -> Setup:
+        """``setup`` with the base albedos whose bare print reads in air what ``reference``'s does."""
+        from stepedge.render.bare_print import solve_base_albedo
+
+        if setup.reflector == reference.reflector:
+            return setup
+        ref, new = self.response(reference), self.response(setup)
+        refl = reference.reflector
+        bands = [str(i) for i in range(len(refl.white_albedo))]
+        what = f"robustness, the reflector-roughness row at GGX {setup.reflector.roughness:g}: "
+        white = solve_base_albedo(new, [ref.reflectance(v) for v in refl.white_albedo], bands, what=what + "white")
+        black = solve_base_albedo(new, [ref.reflectance(v) for v in refl.black_albedo], bands, what=what + "black")
+        return setup.replace_reflector(white_albedo=white, black_albedo=black)
+
+
 def render_thickness(
     setup: Setup, render: RenderSettings, settings: RobustnessSettings, t_mm: float, progress: bool = True
 ) -> ThicknessRecords:
@@ -341,6 +376,7 @@ def render_thickness(
     n_mu, n_a, n_p = len(settings.mu_per_mm), len(settings.alpha), setup.record.pixels
     params = settings.perturbed
     engine = RobustnessEngine(render, settings)
+    in_air = SamePrint(render)
     # requests: (stack, t_render) -> list of setups (its albedo variants)
     groups: dict[tuple[Any, float], list[Setup]] = {}
     labels: dict[tuple[Any, float], str] = {}
@@ -366,6 +402,10 @@ def render_thickness(
             )
         sides = plan_sides(row_setup, q, settings.deltas[q], t_mm)
         pert = [perturb(row_setup, q, sd.delta) for sd in sides]
+        if q == "reflector_roughness" and settings.reflector_roughness_holds == "measured":
+            # the same print as a calibration would measure it: only the gloss changes
+            row_setup = in_air.same_print(setup, row_setup)
+            pert = [in_air.same_print(setup, ps) for ps in pert]
         base_values[i] = base_value(row_setup, q, t_mm)
         row_req = base_req if row_setup == setup else request(row_setup, t_mm, f"{q} base {base_values[i]:g}")
         side_reqs = []
