@@ -5,6 +5,7 @@
 rule calibrate:
     input:
         **PLAN.calibration_files,
+        response=PLAN.calibration_response,
     output:
         calibration="results/calibration/calibration.json",
         flat_field="results/calibration/flat_field.npz",
@@ -29,6 +30,7 @@ rule calibrate:
     params:
         config=PLAN.params("calibration", "calibration_sheet"),
         content=PLAN.calibration_content,
+        reflector=PLAN.calibration_reflector,
         version=code_version("stepedge.pipeline.calibration"),
     script:
         "../../scripts/calibrate.py"

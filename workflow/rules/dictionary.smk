@@ -2,9 +2,30 @@
 # assembled into one chunked Zarr v3 store, and a Fig. 7-style overview.
 
 
+# A glossy print's measured albedos are solved for its base through the bare print rendered in air,
+# once per setup (stepedge.render.bare_print); a Lambertian print or a base given needs no render.
+rule reflector_response:
+    output:
+        response="results/dictionary/reflector_response.json",
+    log:
+        "results/logs/reflector_response.log",
+    conda:
+        "../../envs/stepedge.yaml"
+    threads: 1
+    resources:
+        mem_mb=4000,
+        runtime=10,
+    params:
+        config=PLAN.params("setup", "render"),
+        version=code_version("stepedge.pipeline.reflector"),
+    script:
+        "../../scripts/reflector_response.py"
+
+
 rule render_shard:
     input:
         calibration=PLAN.dictionary_calibration,
+        reflector=PLAN.dictionary_reflector,
     output:
         shard="results/dictionary/shards/shard-{shard}.npz",
     log:
@@ -27,6 +48,7 @@ rule assemble_dictionary:
     input:
         shards=PLAN.shard_paths,
         calibration=PLAN.dictionary_calibration,
+        reflector=PLAN.dictionary_reflector,
     output:
         store=directory("results/dictionary/dictionary.zarr"),
     log:

@@ -7,6 +7,7 @@ rule fit_global:
     input:
         store="results/dictionary/dictionary.zarr",
         calibration=PLAN.dictionary_calibration,
+        reflector=PLAN.dictionary_reflector,
         profiles=expand(
             "results/materials/{material}/profiles.csv", material=PLAN.materials
         ),
@@ -37,6 +38,7 @@ rule fit_material:
     input:
         store="results/dictionary/dictionary.zarr",
         calibration=PLAN.dictionary_calibration,
+        reflector=PLAN.dictionary_reflector,
         profiles="results/materials/{material}/profiles.csv",
         measurement="results/fit/measurement.json",
     output:

@@ -6,6 +6,7 @@
 rule robustness_render:
     input:
         calibration=PLAN.dictionary_calibration,
+        reflector=PLAN.dictionary_reflector,
     output:
         records="results/robustness/records/t{thickness}mm.npz",
     log:
@@ -28,6 +29,7 @@ rule robustness_render:
 rule robustness_analyse:
     input:
         calibration=PLAN.dictionary_calibration,
+        reflector=PLAN.dictionary_reflector,
         records=expand(
             "results/robustness/records/t{thickness}mm.npz",
             thickness=PLAN.robustness_thicknesses,

@@ -6,6 +6,7 @@
 rule render_back:
     input:
         calibration=PLAN.dictionary_calibration,
+        reflector=PLAN.dictionary_reflector,
         fit="results/materials/{material}/fit.json",
         profiles="results/materials/{material}/profiles.csv",
     output:

@@ -43,6 +43,7 @@ from stepedge.config.setup import (
     Illumination,
     RecordGeometry,
     Reflector,
+    ReflectorAlbedos,
     SampleSurface,
     Setup,
 )
@@ -69,6 +70,7 @@ __all__ = [
     "Gel",
     "SampleSurface",
     "Reflector",
+    "ReflectorAlbedos",
     "Illumination",
     "RecordGeometry",
     "Setup",

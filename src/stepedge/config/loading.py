@@ -26,7 +26,7 @@ from stepedge.config.schema import (
     load_schema,
     problems_message,
 )
-from stepedge.config.setup import RING_RESOLUTION_DEG, Setup
+from stepedge.config.setup import RING_RESOLUTION_DEG, ReflectorAlbedos, Setup
 from stepedge.config.studies import PlanningSettings, RobustnessSettings, planning_settings, robustness_settings
 from stepedge.config.yaml_files import check_config_file
 
@@ -51,6 +51,9 @@ class Config:
     sample_input: str
     calibration_sheet_path: str | None
     albedo_source: str
+    #: the reflector's albedos in both meanings (:class:`ReflectorAlbedos`); ``setup.reflector`` holds
+    #: the base albedos once they are solved (:func:`stepedge.render.bare_print.resolve_reflector`)
+    reflector_albedos: ReflectorAlbedos
     raw: Mapping[str, Any]
 
 
@@ -186,9 +189,10 @@ def load_config(data: Mapping[str, Any] | None, base_dir: str | Path = ".", *, s
     if albedo_source == "calibration" and paths["calibration_sheet"] is None:
         raise ConfigError("setup.reflector.albedo_source: 'calibration' needs a calibration_sheet")
     render = build_record(RenderSettings, raw["render"], "render")
+    setup = build_record(Setup, raw["setup"], "setup")
     return Config(
         bands=bands_of(raw["bands"]),
-        setup=build_record(Setup, raw["setup"], "setup"),
+        setup=setup,
         grid=build_record(Grid, raw["grid"], "grid"),
         render=render,
         calibration=build_record(CalibrationSettings, raw["calibration"], "calibration"),
@@ -203,6 +207,7 @@ def load_config(data: Mapping[str, Any] | None, base_dir: str | Path = ".", *, s
         sample_input=raw["sample_input"],
         calibration_sheet_path=paths["calibration_sheet"],
         albedo_source=albedo_source,
+        reflector_albedos=setup.reflector.given_albedos(),
         raw=raw,
     )
 

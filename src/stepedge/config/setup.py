@@ -18,6 +18,7 @@ __all__ = [
     "Gel",
     "SampleSurface",
     "Reflector",
+    "ReflectorAlbedos",
     "Illumination",
     "RecordGeometry",
     "Setup",
@@ -49,13 +50,87 @@ class SampleSurface:
 @dataclass(frozen=True, kw_only=True)
 class Reflector:
     """The checkerboard reflector under the sample: its white and black albedos, one per band of
-    ``bands`` (config ``setup.reflector.white_albedo``, ``black_albedo``), and its coating."""
+    ``bands`` (config ``setup.reflector.white_albedo``, ``black_albedo``), and its coating.
+    ``albedo_meaning`` says what the albedos are: ``measured``, the bare print's reflectance factor in
+    air (the calibration's measurement), or ``base``, the Lambertian base under the coating, which is
+    what the renderers take. For a Lambertian print (roughness 0) the two are one."""
 
     white_albedo: tuple[float, ...]
     black_albedo: tuple[float, ...]
     roughness: float
     coating_ior: float
     coating_thickness_mm: float
+    albedo_meaning: str
+
+    @property
+    def glossy(self) -> bool:
+        return self.roughness > 0
+
+    def given_albedos(self) -> ReflectorAlbedos:
+        """The albedos as given, in both meanings as far as they are known without the bare print's
+        render: a Lambertian print's measured and base albedos are one; a glossy print's base is
+        unknown (None) until solved from its measured value (:mod:`stepedge.render.bare_print`)."""
+        white, black = tuple(self.white_albedo), tuple(self.black_albedo)
+        if not self.glossy:
+            return ReflectorAlbedos(
+                meaning=self.albedo_meaning,
+                white_measured=white,
+                black_measured=black,
+                white_base=white,
+                black_base=black,
+                max_reachable=1.0,
+            )
+        if self.albedo_meaning == "base":
+            return ReflectorAlbedos(
+                meaning="base",
+                white_measured=None,
+                black_measured=None,
+                white_base=white,
+                black_base=black,
+                max_reachable=None,
+            )
+        return ReflectorAlbedos(
+            meaning="measured",
+            white_measured=white,
+            black_measured=black,
+            white_base=None,
+            black_base=None,
+            max_reachable=None,
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReflectorAlbedos:
+    """The reflector's albedos per band in both meanings: ``*_measured`` the bare print's reflectance
+    factor in air under the setup's light and camera, ``*_base`` the albedo of its Lambertian base, which
+    the dictionary renders; ``meaning`` which of the two was given (config or calibration). A value not
+    known is None: a glossy print's base before it is solved, its measured value when the base was
+    given. ``max_reachable`` is the model's largest measured value R(1) where known."""
+
+    meaning: str
+    white_measured: tuple[float, ...] | None
+    black_measured: tuple[float, ...] | None
+    white_base: tuple[float, ...] | None
+    black_base: tuple[float, ...] | None
+    max_reachable: float | None
+
+    @property
+    def solved(self) -> bool:
+        """Whether the base albedos (what is rendered) are known."""
+        return self.white_base is not None and self.black_base is not None
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-compatible: the meaning given, and per colour the measured and base albedos (lists)."""
+
+        def values(v: tuple[float, ...] | None) -> list[float] | None:
+            return None if v is None else [float(x) for x in v]
+
+        return {
+            "meaning": self.meaning,
+            "white": {"measured": values(self.white_measured), "base": values(self.white_base)},
+            "black": {"measured": values(self.black_measured), "base": values(self.black_base)},
+            "max_reachable": self.max_reachable,
+        }
 
 
 @dataclass(frozen=True, kw_only=True)

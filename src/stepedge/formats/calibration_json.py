@@ -1,4 +1,4 @@
-"""The calibration's files: ``results/calibration/calibration.json`` (schema ``stepedge.calibration/2``)
+"""The calibration's files: ``results/calibration/calibration.json`` (schema ``stepedge.calibration/3``)
 and ``flat_field.npz`` (the smooth relative map, block-averaged), with the values later stages read
 from them: the reflectance scale of the profiles and the reflector's albedos."""
 
@@ -17,6 +17,7 @@ from stepedge.scale import ReflectanceScale
 
 if TYPE_CHECKING:
     from stepedge.capture.calibration import Calibration, FlatField
+    from stepedge.config import ReflectorAlbedos
 
 __all__ = [
     "calibration_to_dict",
@@ -35,11 +36,16 @@ def _r(v: Any, nd: int = 6) -> Any:
     return np.round(arr, nd).tolist() if arr.ndim else round(float(arr), nd)
 
 
-def calibration_to_dict(cal: Calibration) -> dict[str, Any]:
-    """JSON-serialisable layout of a calibration (schema ``stepedge.calibration/2``; /1 named the
-    reflector's albedos ``white_rgb``, ``black_rgb``, ``white_se_rgb``, ``black_se_rgb``): every per-channel
-    value in the order of ``channels`` (the camera's R, G, B, or the configured bands, whose reference
-    weights ``reference.bands`` gives instead of ``camera_sensitivities``)."""
+def calibration_to_dict(cal: Calibration, albedos: ReflectorAlbedos | None = None) -> dict[str, Any]:
+    """JSON-serialisable layout of a calibration (schema ``stepedge.calibration/3``; /1 named the
+    reflector's albedos ``white_rgb``, ``black_rgb``, ``white_se_rgb``, ``black_se_rgb``; /3 added
+    ``reflector.albedo_meaning`` and the base albedos): every per-channel value in the order of
+    ``channels`` (the camera's R, G, B, or the configured bands, whose reference weights
+    ``reference.bands`` gives instead of ``camera_sensitivities``). ``reflector.white_albedo`` and
+    ``black_albedo`` are what the calibration measured, the bare print's reflectance factor in air;
+    ``albedos`` (when the dictionary takes them) gives the base albedos solved from them
+    (``base_white_albedo``, ``base_black_albedo``, ``max_reachable``: the model's largest measured value),
+    else those are null."""
     wp = np.asarray(cal.white_point)
     ff = cal.flat_field
     channels = list(cal.channels)
@@ -57,7 +63,7 @@ def calibration_to_dict(cal: Calibration) -> dict[str, Any]:
     if cal.bands is None:
         white_point.update({"rgb_over_g": _r(wp / wp[1]), "chromaticity_rg": _r(wp[:2] / wp.sum())})
     return {
-        "schema": "stepedge.calibration/2",
+        "schema": "stepedge.calibration/3",
         "channels": channels,
         "sources": dict(cal.sources),
         "reference": reference,
@@ -77,6 +83,10 @@ def calibration_to_dict(cal: Calibration) -> dict[str, Any]:
             "black_albedo_stderr": _r(cal.reflector.black_albedo_stderr, 8),
             "n_white_px": cal.reflector.n_white,
             "n_black_px": cal.reflector.n_black,
+            "albedo_meaning": "measured" if albedos is None else albedos.meaning,
+            "base_white_albedo": None if albedos is None or albedos.white_base is None else list(albedos.white_base),
+            "base_black_albedo": None if albedos is None or albedos.black_base is None else list(albedos.black_base),
+            "max_reachable": None if albedos is None else albedos.max_reachable,
         },
         "linearity": {
             name: {
@@ -109,9 +119,9 @@ def calibration_to_dict(cal: Calibration) -> dict[str, Any]:
     }
 
 
-def write_calibration_json(path: str | Path, cal: Calibration) -> None:
+def write_calibration_json(path: str | Path, cal: Calibration, albedos: ReflectorAlbedos | None = None) -> None:
     """Write :func:`calibration_to_dict` as JSON."""
-    Path(path).write_text(json.dumps(calibration_to_dict(cal), indent=2))
+    Path(path).write_text(json.dumps(calibration_to_dict(cal, albedos), indent=2))
 
 
 #: The reflector's keys in a calibration JSON of schema ``stepedge.calibration/1`` -> their names since /2.

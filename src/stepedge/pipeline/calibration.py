@@ -10,17 +10,27 @@ import numpy as np
 
 from stepedge.capture.calibration import Calibration, calibrate, detect_checker_corners
 from stepedge.capture.raw import load_raw
-from stepedge.config import DEFAULT_BANDS, Band, CalibrationSettings, band_names, load_config
+from stepedge.config import (
+    DEFAULT_BANDS,
+    Band,
+    CalibrationSettings,
+    ReflectorAlbedos,
+    Setup,
+    band_names,
+    load_config,
+)
 from stepedge.formats.calibration_json import calibration_to_dict, write_calibration_json, write_flat_field_npz
+from stepedge.formats.reflector_response import read_reflector_response
 from stepedge.formats.sheets import CalibrationSheet, load_calibration_sheet
 from stepedge.io import atomic_output
 from stepedge.plots.calibration import figure_flat_field, figure_linearity
 from stepedge.plots.common import save_figure
+from stepedge.render.bare_print import solve_reflector
 
 if TYPE_CHECKING:
     from stepedge.pipeline.stage import Rule
 
-__all__ = ["calibrate_from_sheet", "calibrate_stage"]
+__all__ = ["calibrate_from_sheet", "calibrated_albedos", "calibrate_stage"]
 
 
 def calibrate_from_sheet(
@@ -66,19 +76,52 @@ def _image(sheet: CalibrationSheet, key: str, bands: Sequence[str], **kw: Any) -
     return np.concatenate(images, axis=2)
 
 
+def calibrated_albedos(
+    cal: Calibration, reflector: dict[str, Any] | None, response_json: str | None, *, source: str
+) -> ReflectorAlbedos | None:
+    """The calibrated albedos in both meanings when the dictionary takes them (``reflector``: the config's
+    ``setup.reflector`` section, else None): a glossy print's base solved through the bare print's
+    response in air (``response_json``), which refuses a value beyond the model's reach naming
+    ``source``."""
+    if reflector is None:
+        return None
+    refl = Setup.from_section({"reflector": {**reflector, "albedo_source": "config"}}).reflector
+    # the values as the JSON records them (6 decimals), which the dictionary's stages solve again
+    refl = dataclasses.replace(
+        refl,
+        white_albedo=tuple(np.round(np.asarray(cal.reflector.white_albedo, float), 6).tolist()),
+        black_albedo=tuple(np.round(np.asarray(cal.reflector.black_albedo, float), 6).tolist()),
+    )
+    given = refl.given_albedos()
+    if given.solved:
+        return given
+    if response_json is None:
+        raise ValueError("calibrate: a glossy reflector's base albedos need the bare print's response (input)")
+    return solve_reflector(given, read_reflector_response(response_json), cal.channels, what=f"{source}: reflector.")
+
+
 def calibrate_stage(rule: Rule) -> None:
     """Rule calibrate: the calibration JSON (``output["calibration"]``), the flat field (``flat_field``) and
-    the linearity and Fig. 6 figures (``linearity``, ``flat_field_figure``), together or not at all."""
+    the linearity and Fig. 6 figures (``linearity``, ``flat_field_figure``), together or not at all. When
+    the dictionary takes the reflector's albedos from it (``params["reflector"]``), the JSON records the
+    base albedos solved from them (through ``input["response"]`` for a glossy print), and a value the
+    model cannot reach stops the job, before any render job."""
     config = load_config(rule.params["config"])
     if config.calibration_sheet_path is None:
         raise ValueError("calibration_sheet: no calibration sheet configured")
     sheet = load_calibration_sheet(config.calibration_sheet_path, bands=band_names(config.bands))
     cal = calibrate_from_sheet(sheet, config.calibration, config.bands)
-    cal_dict = calibration_to_dict(cal)
+    albedos = calibrated_albedos(
+        cal,
+        rule.params.get("reflector"),
+        rule.path("response"),
+        source=f"the calibration of {sheet.path}",
+    )
+    cal_dict = calibration_to_dict(cal, albedos)
     out = rule.output
     with atomic_output(out["flat_field"]) as tmp_npz, atomic_output(out["calibration"]) as tmp_json:
         # np.savez appends .npz to names without it; the temporary name keeps the suffix
         write_flat_field_npz(tmp_npz, cal.flat_field)
-        write_calibration_json(tmp_json, cal)
+        write_calibration_json(tmp_json, cal, albedos)
         save_figure(figure_linearity(cal_dict), out["linearity"])
         save_figure(figure_flat_field(cal.flat_field.relative, cal_dict), out["flat_field_figure"])

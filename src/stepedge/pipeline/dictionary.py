@@ -82,7 +82,7 @@ def assemble_store(config: Config, shard_paths: Sequence[str | Path], store_path
 def assemble_dictionary_stage(rule: Rule) -> None:
     """Rule assemble_dictionary: the shards (``input["shards"]``) into the store (``output["store"]``), with
     the calibrated reflector albedos of ``input["calibration"]`` where the setup takes them from there."""
-    config = effective_config(rule.params["config"], rule.path("calibration"))
+    config = effective_config(rule.params["config"], rule.path("calibration"), rule.path("reflector"))
     assemble_store(config, rule.paths("shards"), rule.output["store"])
 
 

@@ -66,10 +66,14 @@ _TABLES_OWN_INPUTS = ("measurement", "fits", "store")
 
 
 def checked_dictionary(
-    config_data: Mapping[str, Any], store: str | Path, calibration_json: str | Path | None
+    config_data: Mapping[str, Any],
+    store: str | Path,
+    calibration_json: str | Path | None,
+    reflector_response_json: str | Path | None = None,
 ) -> tuple[Config, Dictionary]:
-    """Open the dictionary, refusing one whose setup digest differs from this config and calibration."""
-    config = effective_config(config_data, calibration_json)
+    """Open the dictionary, refusing one whose setup digest differs from this config and calibration
+    (and the reflector's base albedos solved through ``reflector_response_json``)."""
+    config = effective_config(config_data, calibration_json, reflector_response_json)
     return config, open_dictionary(store, expected_digest=setup_digest(config))
 
 
@@ -103,7 +107,9 @@ def fit_global_stage(rule: Rule) -> None:
 
     ``rule``: input ``store``, ``calibration`` (optional), ``profiles`` (one per material); output
     ``measurement``, ``gamma`` (Fig. 8); params ``config``, ``materials``."""
-    config, d = checked_dictionary(rule.params["config"], rule.input["store"], rule.path("calibration"))
+    config, d = checked_dictionary(
+        rule.params["config"], rule.input["store"], rule.path("calibration"), rule.path("reflector")
+    )
     measurements = read_measurements(rule.params["materials"], rule.paths("profiles"))
     prepared = prepare(config, d)
     blur = choose_blur(prepared, measurements, config.fit)
@@ -146,7 +152,9 @@ def fit_material_stage(rule: Rule) -> None:
     ``rule``: input ``store``, ``calibration`` (optional), ``profiles``, ``measurement`` (the global fit);
     output ``fit``, ``similarity``, ``fig9``, ``fig10``; params ``config``; wildcard ``material``."""
     material = rule.wildcards["material"]
-    config, d = checked_dictionary(rule.params["config"], rule.input["store"], rule.path("calibration"))
+    config, d = checked_dictionary(
+        rule.params["config"], rule.input["store"], rule.path("calibration"), rule.path("reflector")
+    )
     glob = read_global_fit_json(rule.input["measurement"])
     prepared = prepare(config, d, glob.blur_sigma_mm)
     (meas,) = read_measurements([material], [rule.input["profiles"]])

@@ -55,11 +55,12 @@ def make_plan(
     store: str | Path | None = None,
     table1_json: str | Path | None = None,
     advice_json: str | Path | None = None,
+    reflector_response_json: str | Path | None = None,
 ) -> SamplePlan:
     """The plan of ``config_data``'s ``planning`` section: targets from its ranges or from a previous
     ``table1.json``, records rendered for the plan (``records: fast``) or read from ``store``, the
     calibrations from the robustness study's ``advice.json`` when given."""
-    config = effective_config(config_data, calibration_json)
+    config = effective_config(config_data, calibration_json, reflector_response_json)
     st = config.planning
     if st.source == "table1":
         path = _existing(table1_json if table1_json is not None else st.table1, "planning.table1")
@@ -88,9 +89,15 @@ def make_plan(
 
 def planning_stage(rule: Rule) -> None:
     """Write the plan (``output["md"]``, ``output["json"]``) and its figure (``output["figure"]``), together
-    or not at all, from the optional inputs ``calibration``, ``store``, ``table1`` and ``advice``."""
+    or not at all, from the optional inputs ``calibration``, ``store``, ``table1``, ``advice`` and
+    ``reflector`` (the bare print's response in air)."""
     plan = make_plan(
-        rule.params["config"], rule.path("calibration"), rule.path("store"), rule.path("table1"), rule.path("advice")
+        rule.params["config"],
+        rule.path("calibration"),
+        rule.path("store"),
+        rule.path("table1"),
+        rule.path("advice"),
+        rule.path("reflector"),
     )
     log.info(
         "recommended thicknesses %s mm: %d of %d expected points discriminable",

@@ -16,7 +16,8 @@ __all__ = ["render_shard_stage"]
 
 def render_shard_stage(rule: Rule) -> None:
     """Render shard ``wildcards["shard"]`` (with the calibrated reflector albedos of ``input["calibration"]``
-    when ``albedo_source`` is calibration) and write it atomically to ``output["shard"]``."""
-    config = effective_config(rule.params["config"], rule.path("calibration"))
+    when ``albedo_source`` is calibration, the base albedos solved through ``input["reflector"]``, the
+    bare print's response in air, for a glossy print's measured ones) and write it atomically to ``output["shard"]``."""
+    config = effective_config(rule.params["config"], rule.path("calibration"), rule.path("reflector"))
     shard = render_shard(config, int(rule.wildcards["shard"]))
     write_shard(rule.output["shard"], shard, digest=setup_digest(config))

@@ -21,7 +21,7 @@ def robustness_analyse_stage(rule: Rule) -> None:
     """Fig. 11 (``output["figure"]``), the distance table (``distances``), the ranking (``ranking_csv``,
     ``ranking_md``) and the calibration advice (``advice_md``, ``advice_json``) of every thickness's records
     (``input["records"]``)."""
-    config = effective_config(rule.params["config"], rule.path("calibration"))
+    config = effective_config(rule.params["config"], rule.path("calibration"), rule.path("reflector"))
     recs = sorted((load_records(p) for p in rule.paths("records")), key=lambda r: r.t_mm)
     study = analyse(recs, config.robustness, config.fit)
     out = rule.output

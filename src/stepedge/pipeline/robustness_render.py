@@ -21,7 +21,7 @@ def robustness_render_stage(rule: Rule) -> None:
     """Render the study's records at the thickness labelled ``wildcards["thickness"]`` (with the calibrated
     reflector albedos of ``input["calibration"]`` where the setup takes them from there) and write them
     atomically to ``output["records"]``."""
-    config = effective_config(rule.params["config"], rule.path("calibration"))
+    config = effective_config(rule.params["config"], rule.path("calibration"), rule.path("reflector"))
     settings = config.robustness
     t = settings.thickness_of(rule.wildcards["thickness"])
     log.info(

@@ -36,7 +36,7 @@ def render_back_stage(rule: Rule) -> None:
     ``rule``: input ``calibration`` (optional), ``fit``, ``profiles``; output ``rendered``, ``figure``;
     params ``config``; wildcard ``material``."""
     material = rule.wildcards["material"]
-    config = effective_config(rule.params["config"], rule.path("calibration"))
+    config = effective_config(rule.params["config"], rule.path("calibration"), rule.path("reflector"))
     fit_json = rule.input["fit"]
     res = read_material_fit_json(fit_json)
     meas = read_profiles_csv(rule.input["profiles"], material)

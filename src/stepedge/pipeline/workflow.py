@@ -26,10 +26,18 @@ from stepedge.config import (
     load_config,
     uses_calibration,
 )
+from stepedge.formats.reflector_response import read_reflector_response
 from stepedge.formats.sheets import load_calibration_sheet, load_profile_sheet, load_sample_sheet
 from stepedge.formats.store import store_problem
 from stepedge.io import import_closure, source_hash
 from stepedge.provenance import content_sha256, record_command
+from stepedge.render.bare_print import (
+    InAirResponse,
+    ReflectorAlbedoError,
+    in_air_response,
+    resolve_reflector,
+    response_key,
+)
 from stepedge.render.dictionary import n_shards, setup_digest
 from stepedge.render.fastpath import events_per_path
 from stepedge.render.volpath import band_groups
@@ -39,6 +47,9 @@ __all__ = [
     "CALIBRATION_JSON",
     "FLAT_FIELD_NPZ",
     "STORE",
+    "REFLECTOR_RESPONSE",
+    "needs_reflector_response",
+    "cached_reflector_response",
     "Plan",
     "make_plan",
     "plan_or_exit",
@@ -98,6 +109,28 @@ PROVENANCE_ROLES = (
 CALIBRATION_JSON = "results/calibration/calibration.json"
 FLAT_FIELD_NPZ = "results/calibration/flat_field.npz"
 STORE = "results/dictionary/dictionary.zarr"
+REFLECTOR_RESPONSE = "results/dictionary/reflector_response.json"
+
+
+def needs_reflector_response(config: Config) -> bool:
+    """Whether the dictionary's base albedos are solved from measured ones through the bare print's
+    response in air: a glossy print (roughness > 0) whose albedos mean the measured reflectance factor."""
+    refl = config.setup.reflector
+    return refl.glossy and refl.albedo_meaning == "measured"
+
+
+def cached_reflector_response(config: Config, path: str | Path = REFLECTOR_RESPONSE) -> InAirResponse:
+    """The bare print's response in air for this setup: the ``reflector_response`` rule's file when it is
+    this setup's (same key), else rendered here (a few seconds)."""
+    p = Path(path)
+    if p.is_file():
+        try:
+            response = read_reflector_response(p)
+        except ValueError:
+            response = None
+        if response is not None and response.key == response_key(config.setup, config.render):
+            return response
+    return in_air_response(config.setup, config.render)
 
 
 @dataclass(frozen=True)
@@ -200,6 +233,26 @@ class Plan:
         return [CALIBRATION_JSON] if self.config.albedo_source == "calibration" else []
 
     @property
+    def dictionary_reflector(self) -> list[str]:
+        """The bare print's response in air the dictionary's base albedos are solved through (empty for a
+        Lambertian print or a base given: then the base is the value given)."""
+        return [REFLECTOR_RESPONSE] if needs_reflector_response(self.config) else []
+
+    @property
+    def calibration_reflector(self) -> dict[str, Any] | None:
+        """Params of the calibration rule: the reflector section when the dictionary takes its albedos from
+        the calibration (which then records the base albedos solved from them too), else None."""
+        if self.config.albedo_source != "calibration":
+            return None
+        return dict(self.config.raw["setup"]["reflector"])
+
+    @property
+    def calibration_response(self) -> list[str]:
+        """The calibration rule's response input: the bare print's response in air when it solves the base
+        albedos from the calibrated ones (and refuses one beyond the model's reach, before any render)."""
+        return self.dictionary_reflector if self.config.albedo_source == "calibration" else []
+
+    @property
     def profile_calibration(self) -> dict[str, str]:
         if self.config.sample_input == "raw":
             return {"calibration": CALIBRATION_JSON, "flat_field": FLAT_FIELD_NPZ}
@@ -225,7 +278,7 @@ class Plan:
         dictionary store (``planning.records: dictionary``), the previous results (``planning.source:
         table1``) and the robustness study's advice (``planning.robustness``)."""
         st = self.config.planning
-        out: dict[str, Any] = {"calibration": self.dictionary_calibration}
+        out: dict[str, Any] = {"calibration": self.dictionary_calibration, "reflector": self.dictionary_reflector}
         if st.records == "dictionary":
             out["store"] = [STORE]
         if st.source == "table1":
@@ -268,9 +321,14 @@ def check_sheet_covers(sheet: Path, rows: Sequence[Any], materials: Sequence[str
 
 
 def make_plan(data: Mapping[str, Any]) -> Plan:
-    """Validate the configuration and derive what the rules need (raises ConfigError)."""
+    """Validate the configuration and derive what the rules need (raises ConfigError). A glossy print's
+    measured albedos from the config are solved for the base here, which refuses one beyond the model's
+    reach before any job (:class:`stepedge.render.bare_print.ReflectorAlbedoError`); calibrated ones are
+    solved by the calibration job, before any render job."""
     config = load_config(data)
     check_band_usage(config)
+    if needs_reflector_response(config) and config.albedo_source == "config":
+        config = resolve_reflector(config, cached_reflector_response(config))
     shards = tuple(f"results/dictionary/shards/shard-{i:05d}.npz" for i in range(n_shards(config)))
     r = config.render
     if r.integrator == "fast":
@@ -385,6 +443,9 @@ def plan_or_exit(data: Mapping[str, Any], *, main: bool = True) -> Plan:
     which checks the dictionary store and has a failed one rebuilt (:func:`mark_store_for_rebuild`)."""
     try:
         plan = make_plan(data)
+    except ReflectorAlbedoError as exc:
+        print(f"stepedge: reflector albedo out of reach: {exc}", file=sys.stderr)
+        raise SystemExit(1) from None
     except (ConfigError, ValueError, FileNotFoundError) as exc:
         print(f"stepedge: configuration error: {exc}", file=sys.stderr)
         raise SystemExit(1) from None

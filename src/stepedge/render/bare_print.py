@@ -20,12 +20,15 @@ what would change it.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from stepedge.config import RenderSettings, Setup
+from stepedge.config import Config, ReflectorAlbedos, RenderSettings, Setup, band_names
+from stepedge.io import import_closure, source_hash
+from stepedge.provenance import json_sha256
 from stepedge.render.setup import COATING, Interface
 from stepedge.seeds import derive_seed, pass_seed
 
@@ -35,8 +38,12 @@ __all__ = [
     "ReflectorAlbedoError",
     "InAirResponse",
     "bare_print_interfaces",
+    "response_model",
+    "response_key",
     "in_air_response",
     "solve_base_albedo",
+    "solve_reflector",
+    "resolve_reflector",
 ]
 
 #: Paths and passes of the bare print's response: a standard error of about 5e-4 on R(1) under the
@@ -76,6 +83,9 @@ class InAirResponse:
     coefficients: np.ndarray
     per_pass: np.ndarray | None
     paths: int
+    #: what determines the response (:func:`response_model`), and its digest (:func:`response_key`)
+    model: Mapping[str, Any] = field(default_factory=dict)
+    key: str = ""
 
     def reflectance(self, rho: float) -> float:
         return float(np.polynomial.polynomial.polyval(rho, self.coefficients))
@@ -104,6 +114,34 @@ class InAirResponse:
         return 0.5 * (lo + hi)
 
 
+def response_model(
+    setup: Setup, settings: RenderSettings, *, paths: int = IN_AIR_PATHS, passes: int = IN_AIR_PASSES
+) -> dict[str, Any]:
+    """Everything that determines the bare print's response in air, JSON-compatible: the reflector's
+    coating and roughness, the interfaces' model, the light, the render settings the fast renderer
+    takes (variant, max_depth, rr_depth, seed), the path count and the renderer's code."""
+    refl = setup.reflector
+    return {
+        "roughness": refl.roughness,
+        "coating_ior": refl.coating_ior,
+        "coating_thickness_mm": refl.coating_thickness_mm,
+        "interfaces": setup.interfaces,
+        "illumination": dataclasses.asdict(setup.illumination),
+        "variant": settings.variant,
+        "max_depth": settings.max_depth,
+        "rr_depth": settings.rr_depth,
+        "seed": settings.seed,
+        "paths": paths,
+        "passes": passes,
+        "code": source_hash(*import_closure("render.bare_print", "render.fastpath")),
+    }
+
+
+def response_key(setup: Setup, settings: RenderSettings) -> str:
+    """SHA-256 of :func:`response_model`: a cached response with this key is this setup's."""
+    return json_sha256(response_model(setup, settings))
+
+
 def in_air_response(
     setup: Setup,
     settings: RenderSettings,
@@ -115,8 +153,10 @@ def in_air_response(
     """Render the bare print in air under the setup's light and camera (the fast renderer, at the
     settings' variant, max_depth and Russian roulette). The seed defaults to one derived from the
     render seed, so the response is a function of the setup and settings."""
+    model = response_model(setup, settings, paths=paths, passes=passes)
+    key = json_sha256(model)
     if setup.reflector.roughness <= 0:
-        return InAirResponse(coefficients=np.array([0.0, 1.0]), per_pass=None, paths=0)
+        return InAirResponse(coefficients=np.array([0.0, 1.0]), per_pass=None, paths=0, model=model, key=key)
     from stepedge.render.fastpath import FastTracer
 
     tracer = FastTracer(setup, dataclasses.replace(settings, integrator="fast"), stack=bare_print_interfaces)
@@ -129,11 +169,17 @@ def in_air_response(
         rows.append(np.bincount(n_hits, weights=ps.weight) / max(ps.n_paths, 1))
     width = max(r.size for r in rows)
     per_pass = np.stack([np.pad(r, (0, width - r.size)) for r in rows])
-    return InAirResponse(coefficients=per_pass.mean(axis=0), per_pass=per_pass, paths=paths // passes * passes)
+    return InAirResponse(
+        coefficients=per_pass.mean(axis=0),
+        per_pass=per_pass,
+        paths=paths // passes * passes,
+        model=model,
+        key=key,
+    )
 
 
 def solve_base_albedo(
-    response: InAirResponse, measured: Sequence[float], bands: Sequence[str], *, what: str, setup: Setup
+    response: InAirResponse, measured: Sequence[float], bands: Sequence[str], *, what: str
 ) -> tuple[float, ...]:
     """The base albedo of every band whose print reads ``measured`` in air; a value beyond the
     model's reach (above R(1) by more than 3 standard errors) raises :class:`ReflectorAlbedoError`
@@ -144,14 +190,58 @@ def solve_base_albedo(
     out = []
     for band, value in zip(bands, measured, strict=True):
         if value > top + allowance:
-            refl = setup.reflector
+            m = response.model
             raise ReflectorAlbedoError(
                 f"{what} band {band}: {value:.4g} measured in air, but a print of this model reaches at most "
-                f"{top:.4f} (a white base under a coating of IOR {refl.coating_ior:g} and GGX roughness "
-                f"{refl.roughness:g}, {setup.interfaces} interfaces, under the setup's light). Check the "
-                "calibration, or change the model: a lower setup.reflector.coating_ior or roughness reflects "
-                "less light away from the camera; setup.reflector.albedo_meaning: base takes the value as the "
-                "base albedo itself"
+                f"{top:.4f} (a white base under a coating of IOR {m.get('coating_ior', '?'):g} and GGX "
+                f"roughness {m.get('roughness', '?'):g}, {m.get('interfaces', '?')} interfaces, under the "
+                "setup's light).\nCheck the calibration, or change the model: a lower setup.reflector.coating_ior "
+                "or roughness reflects less light away from the camera (setup.interfaces: multiple_scattering "
+                "keeps the light a single-scattering rough interface loses); setup.reflector.albedo_meaning: "
+                "base takes the value as the base albedo itself"
             )
         out.append(min(response.base_albedo(min(value, top)), 1.0))
     return tuple(out)
+
+
+def solve_reflector(
+    given: ReflectorAlbedos, response: InAirResponse, bands: Sequence[str], *, what: str
+) -> ReflectorAlbedos:
+    """The base albedos of a glossy print's measured ones (``given`` unsolved), or ``given`` as it is
+    when solved already (a Lambertian print, or the base given). ``what`` names where the measured
+    values come from (a config key, or the calibration file) in the refusal."""
+    if given.solved:
+        return given
+    assert given.white_measured is not None and given.black_measured is not None
+    white = solve_base_albedo(response, given.white_measured, bands, what=f"{what}white_albedo")
+    black = solve_base_albedo(response, given.black_measured, bands, what=f"{what}black_albedo")
+    return dataclasses.replace(given, white_base=white, black_base=black, max_reachable=response.max_reachable)
+
+
+def resolve_reflector(config: Config, response: InAirResponse | None = None, *, what: str | None = None) -> Config:
+    """The configuration whose ``setup.reflector`` holds the base albedos, the ones rendered, with both
+    meanings in ``config.reflector_albedos``. A glossy print's measured albedos are solved through the
+    bare print's ``response`` in air (rendered here when None; a response of another setup is refused);
+    a Lambertian print or a given base needs no render.
+
+    Raises
+    ------
+    ReflectorAlbedoError
+        For a measured value beyond the model's reach (:func:`solve_base_albedo`).
+    """
+    given = config.reflector_albedos
+    if given.solved:
+        albedos = given
+    else:
+        if response is None:
+            response = in_air_response(config.setup, config.render)
+        elif response.key != response_key(config.setup, config.render):
+            raise ValueError(
+                "the bare print's response in air was rendered for another reflector or render setting "
+                "(its key differs): render it again for this setup"
+            )
+        where = what if what is not None else "setup.reflector."
+        albedos = solve_reflector(given, response, band_names(config.bands), what=where)
+    assert albedos.white_base is not None and albedos.black_base is not None
+    setup = config.setup.replace_reflector(white_albedo=albedos.white_base, black_albedo=albedos.black_base)
+    return dataclasses.replace(config, setup=setup, reflector_albedos=albedos)

@@ -149,6 +149,8 @@ def provenance(config: Config) -> dict[str, Any]:
         "versions": software_versions(),
         "code": code_digest(),
     }
+    # the albedos in both meanings: what was given (measured in air, or the base) and the base rendered
+    out["reflector_albedos"] = config.reflector_albedos.as_dict()
     if channel_names(config) != DEFAULT_BANDS or any(b.wavelength_nm is not None for b in config.bands):
         out["bands"] = [dataclasses.asdict(b) for b in config.bands]
     return out
@@ -160,7 +162,9 @@ def setup_digest(config: Config) -> str:
 
 
 def store_attributes(config: Config) -> dict[str, Any]:
-    """The assembled store's attributes: what the records are, and their full provenance."""
+    """The assembled store's attributes: what the records are, and their full provenance. The reflector's
+    albedos are the base albedos rendered (``reflector_white_albedo``, ``reflector_black_albedo``), with
+    both meanings per band in ``reflector_albedos`` (:class:`stepedge.config.ReflectorAlbedos`)."""
     return {
         "title": "stepedge material dictionary (Elek et al. 2021, Sect. 5.3)",
         "quantity": "reflectance factor: radiance / radiance of an ideal white Lambertian reflector",
@@ -168,6 +172,9 @@ def store_attributes(config: Config) -> dict[str, Any]:
         "channel_wavelength_nm": [b.wavelength_nm for b in config.bands],
         "reflector_white_albedo": list(config.setup.reflector.white_albedo),
         "reflector_black_albedo": list(config.setup.reflector.black_albedo),
+        # the bare print's reflectance factor in air (None where the base was given) and the base rendered
+        "reflector_albedo_meaning": config.reflector_albedos.meaning,
+        "reflector_albedos": config.reflector_albedos.as_dict(),
         "spp": (config.render.paths_per_set if config.render.integrator == "fast" else config.render.spp),
         "integrator": config.render.integrator,
         "base_seed": config.render.seed,
