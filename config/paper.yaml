@@ -10,6 +10,9 @@ setup:
   sample: {ior: 1.5, roughness: 0.05}
   reflector:
     albedo_source: config   # the paper's calibrated albedos (Sect. 5.2)
+    # measured: the bare print's reflectance factor in air, as calibrated; the base albedo under the
+    # coating is solved from it (about 0.996 for 0.985 at roughness 0.15; docs/inputs.md)
+    albedo_meaning: measured
     white_albedo: [0.985, 0.972, 0.971]
     black_albedo: [0.024, 0.023, 0.026]
     roughness: 0.15
