@@ -76,18 +76,7 @@ def calibration_to_dict(cal: Calibration, albedos: ReflectorAlbedos | None = Non
             "n_lines_x": cal.pitch.n_lines_x,
             "n_lines_y": cal.pitch.n_lines_y,
         },
-        "reflector": {
-            "white_albedo": _r(cal.reflector.white_albedo),
-            "black_albedo": _r(cal.reflector.black_albedo),
-            "white_albedo_stderr": _r(cal.reflector.white_albedo_stderr, 8),
-            "black_albedo_stderr": _r(cal.reflector.black_albedo_stderr, 8),
-            "n_white_px": cal.reflector.n_white,
-            "n_black_px": cal.reflector.n_black,
-            "albedo_meaning": "measured" if albedos is None else albedos.meaning,
-            "base_white_albedo": None if albedos is None or albedos.white_base is None else list(albedos.white_base),
-            "base_black_albedo": None if albedos is None or albedos.black_base is None else list(albedos.black_base),
-            "max_reachable": None if albedos is None else albedos.max_reachable,
-        },
+        "reflector": _reflector_dict(cal, albedos),
         "linearity": {
             name: {
                 "gain": _r(f.gain),
@@ -116,6 +105,22 @@ def calibration_to_dict(cal: Calibration, albedos: ReflectorAlbedos | None = Non
             "iso_levels_region": list(ff.iso_levels_region),
         },
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cal.config).items()},
+    }
+
+
+def _reflector_dict(cal: Calibration, albedos: ReflectorAlbedos | None) -> dict[str, Any]:
+    """The reflector's part of :func:`calibration_to_dict`: the measured albedos, and the base ones."""
+    return {
+        "white_albedo": _r(cal.reflector.white_albedo),
+        "black_albedo": _r(cal.reflector.black_albedo),
+        "white_albedo_stderr": _r(cal.reflector.white_albedo_stderr, 8),
+        "black_albedo_stderr": _r(cal.reflector.black_albedo_stderr, 8),
+        "n_white_px": cal.reflector.n_white,
+        "n_black_px": cal.reflector.n_black,
+        "albedo_meaning": "measured" if albedos is None else albedos.meaning,
+        "base_white_albedo": None if albedos is None or albedos.white_base is None else list(albedos.white_base),
+        "base_black_albedo": None if albedos is None or albedos.black_base is None else list(albedos.black_base),
+        "max_reachable": None if albedos is None else albedos.max_reachable,
     }
 
 
