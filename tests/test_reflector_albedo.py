@@ -178,3 +178,19 @@ def test_both_values_in_calibration_json(calibration, glossy, tmp_path):
             coefficients=np.array([0.0, 0.9]), per_pass=None, paths=0, model=response.model, key=response.key
         )
         bp.solve_reflector(config.reflector_albedos, cheap, "RGB", what="the calibration of sheet.yaml: reflector.")
+
+
+def test_unsolved_measured_albedos_are_not_rendered_and_the_plan_wires_the_response():
+    from stepedge.render.dictionary import render_shard
+
+    with pytest.raises(ValueError, match="base albedos, which are rendered, are not solved"):
+        render_shard(load_config(_data()), 0)
+    data = _data()
+    data["calibration_sheet"] = "config/calibration.yaml"
+    data["setup"]["reflector"]["albedo_source"] = "calibration"
+    plan = wf.make_plan(data)  # calibrated values are solved by the calibration job, not here
+    assert not plan.config.reflector_albedos.solved
+    assert plan.dictionary_reflector == plan.calibration_response == [wf.REFLECTOR_RESPONSE]
+    assert plan.calibration_reflector["roughness"] == 0.15
+    lambertian = wf.make_plan({**data, "setup": {"reflector": {"albedo_source": "calibration"}}})
+    assert lambertian.dictionary_reflector == lambertian.calibration_response == []

@@ -20,7 +20,8 @@ from stepedge.pipeline.stage import Rule
 from stepedge.pipeline.validation import render_back_stage
 
 GLOSSY = {
-    "reflector": {"albedo_source": "config", "roughness": 0.15},
+    # the base albedos given: the records render the config's values as they are
+    "reflector": {"albedo_source": "config", "roughness": 0.15, "albedo_meaning": "base"},
     "sample": {"roughness": 0.05},
     "record": {"pixels": 20},
 }

@@ -274,7 +274,15 @@ def render_shard(config: Config, shard_index: int) -> ShardRecords:
     ------
     IndexError
         If the grid has no shard ``shard_index``.
+    ValueError
+        For a glossy print whose base albedos are not solved (``config.reflector_albedos``).
     """
+    if not config.reflector_albedos.solved:
+        raise ValueError(
+            "setup.reflector: a glossy print's albedos are measured values (albedo_meaning: measured), and "
+            "its base albedos, which are rendered, are not solved yet: render with "
+            "stepedge.render.bare_print.resolve_reflector(config), or give albedo_meaning: base"
+        )
     ranges = config_shard_ranges(config)
     if not 0 <= shard_index < len(ranges):
         raise IndexError(f"shard {shard_index} does not exist: the grid has {len(ranges)} shards")
