@@ -194,3 +194,10 @@ def test_unsolved_measured_albedos_are_not_rendered_and_the_plan_wires_the_respo
     assert plan.calibration_reflector["roughness"] == 0.15
     lambertian = wf.make_plan({**data, "setup": {"reflector": {"albedo_source": "calibration"}}})
     assert lambertian.dictionary_reflector == lambertian.calibration_response == []
+
+
+def test_a_black_below_what_the_coating_alone_reflects_is_refused(tmp_path, monkeypatch):
+    # at roughness 0.3 the coating alone sends about 0.03 of the ring's light into the camera
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(bp.ReflectorAlbedoError, match=r"black_albedo band R: 0\.024 measured in air.* reads at least"):
+        wf.make_plan(_data(roughness=0.3))

@@ -182,25 +182,35 @@ def solve_base_albedo(
     response: InAirResponse, measured: Sequence[float], bands: Sequence[str], *, what: str
 ) -> tuple[float, ...]:
     """The base albedo of every band whose print reads ``measured`` in air; a value beyond the
-    model's reach (above R(1) by more than 3 standard errors) raises :class:`ReflectorAlbedoError`
-    naming the band, the value and the largest reachable one. ``what`` names the albedos in the
-    message (e.g. ``setup.reflector.white_albedo``)."""
-    top = response.max_reachable
-    allowance = 3.0 * response.stderr(1.0)
+    model's reach (above R(1), or below R(0), the light the coating alone sends into the camera, by more
+    than 3 standard errors) raises :class:`ReflectorAlbedoError` naming the band, the value and the
+    reachable range. ``what`` names the albedos in the message (e.g. ``setup.reflector.white_albedo``)."""
+    top, bottom = response.max_reachable, response.reflectance(0.0)
+    m = response.model
+    model = (
+        f"a print of this model (a base under a coating of IOR {m.get('coating_ior', 0.0):g} and GGX roughness "
+        f"{m.get('roughness', 0.0):g}, {m.get('interfaces', '?')} interfaces, under the setup's light)"
+    )
+    advice = (
+        "Check the calibration, or change the model: a lower setup.reflector.coating_ior or roughness "
+        "reflects less light away from the camera (setup.interfaces: multiple_scattering keeps the light a "
+        "single-scattering rough interface loses); setup.reflector.albedo_meaning: base takes the value as "
+        "the base albedo itself"
+    )
     out = []
     for band, value in zip(bands, measured, strict=True):
-        if value > top + allowance:
-            m = response.model
+        if value > top + 3.0 * response.stderr(1.0):
             raise ReflectorAlbedoError(
-                f"{what} band {band}: {value:.4g} measured in air, but a print of this model reaches at most "
-                f"{top:.4f} (a white base under a coating of IOR {m.get('coating_ior', '?'):g} and GGX "
-                f"roughness {m.get('roughness', '?'):g}, {m.get('interfaces', '?')} interfaces, under the "
-                "setup's light).\nCheck the calibration, or change the model: a lower setup.reflector.coating_ior "
-                "or roughness reflects less light away from the camera (setup.interfaces: multiple_scattering "
-                "keeps the light a single-scattering rough interface loses); setup.reflector.albedo_meaning: "
-                "base takes the value as the base albedo itself"
+                f"{what} band {band}: {value:.4g} measured in air, but {model.replace('(a base', '(a white base')} "
+                f"reaches at most {top:.4f}.\n{advice}"
             )
-        out.append(min(response.base_albedo(min(value, top)), 1.0))
+        if value < bottom - 3.0 * response.stderr(0.0):
+            raise ReflectorAlbedoError(
+                f"{what} band {band}: {value:.4g} measured in air, but {model.replace('(a base', '(a black base')} "
+                f"reads at least {bottom:.4f}: its coating alone sends that much of the light into the camera.\n"
+                f"{advice}"
+            )
+        out.append(min(response.base_albedo(min(max(value, bottom), top)), 1.0))
     return tuple(out)
 
 
