@@ -33,7 +33,6 @@ from stepedge.io import import_closure, source_hash
 from stepedge.provenance import content_sha256, record_command
 from stepedge.render.bare_print import (
     InAirResponse,
-    ReflectorAlbedoError,
     in_air_response,
     resolve_reflector,
     response_key,
@@ -443,10 +442,7 @@ def plan_or_exit(data: Mapping[str, Any], *, main: bool = True) -> Plan:
     which checks the dictionary store and has a failed one rebuilt (:func:`mark_store_for_rebuild`)."""
     try:
         plan = make_plan(data)
-    except ReflectorAlbedoError as exc:
-        print(f"stepedge: reflector albedo out of reach: {exc}", file=sys.stderr)
-        raise SystemExit(1) from None
-    except (ConfigError, ValueError, FileNotFoundError) as exc:
+    except (ConfigError, ValueError, FileNotFoundError) as exc:  # ReflectorAlbedoError included
         print(f"stepedge: configuration error: {exc}", file=sys.stderr)
         raise SystemExit(1) from None
     g = plan.config.grid
