@@ -87,6 +87,14 @@ def test_a_base_given_is_rendered_as_it_is(monkeypatch):
 
 def test_an_unreachable_albedo_stops_the_plan(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
+    real, rendered = wf.cached_reflector_response, {}
+
+    def once(config):  # the plan, then plan_or_exit: the bare print rendered once
+        if "response" not in rendered:
+            rendered["response"] = real(config)
+        return rendered["response"]
+
+    monkeypatch.setattr(wf, "cached_reflector_response", once)
     data = _data(roughness=0.3, interfaces="single_scattering")
     with pytest.raises(bp.ReflectorAlbedoError) as info:
         wf.make_plan(data)

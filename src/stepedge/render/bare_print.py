@@ -12,9 +12,15 @@ coating alone, with air above) and solves R(rho) = measured for the base albedo,
 Every path of the bare print carries its weight W times rho**n for its n hits of the base, so one
 path set gives the whole response as a polynomial, R(rho) = sum_n c_n rho**n with c_n the mean
 weight of the paths with n hits (:class:`InAirResponse`); it increases with rho, and the solve is a
-bisection on [0, 1]. The largest reachable value is R(1): a measured value above it (beyond its
-Monte Carlo error) cannot be a print of this model, and :func:`solve_base_albedo` refuses it, naming
-what would change it.
+bisection on [0, 1]. The largest reachable value is R(1), the smallest R(0) (what the coating alone
+sends into the camera): a measured value beyond them (and their Monte Carlo error) cannot be a print
+of this model, and :func:`solve_base_albedo` refuses it, naming what would change it.
+
+:func:`resolve_reflector` turns a configuration's albedos into the base albedos the dictionary renders
+(``config.reflector_albedos`` keeps both meanings); a Lambertian print, or
+``setup.reflector.albedo_meaning: base``, takes the value as it is, with no render. The response is a
+function of :func:`response_model` alone, and its key (:func:`response_key`) says whether a cached one
+(:mod:`stepedge.formats.reflector_response`) is this setup's.
 """
 
 from __future__ import annotations
@@ -154,6 +160,8 @@ def in_air_response(
     settings' variant, max_depth and Russian roulette). The seed defaults to one derived from the
     render seed, so the response is a function of the setup and settings."""
     model = response_model(setup, settings, paths=paths, passes=passes)
+    if seed is not None:  # not the setup's own response: its key says so
+        model["seed"] = {"explicit": int(seed)}
     key = json_sha256(model)
     if setup.reflector.roughness <= 0:
         return InAirResponse(coefficients=np.array([0.0, 1.0]), per_pass=None, paths=0, model=model, key=key)
@@ -208,7 +216,9 @@ def solve_base_albedo(
             raise ReflectorAlbedoError(
                 f"{what} band {band}: {value:.4g} measured in air, but {model.replace('(a base', '(a black base')} "
                 f"reads at least {bottom:.4f}: its coating alone sends that much of the light into the camera.\n"
-                f"{advice}"
+                "Check the calibration, or change the model: a lower setup.reflector.roughness sends less of "
+                "the light into the camera off the coating; setup.reflector.albedo_meaning: base takes the "
+                "value as the base albedo itself"
             )
         out.append(min(response.base_albedo(min(max(value, bottom), top)), 1.0))
     return tuple(out)
