@@ -4,6 +4,7 @@ measured, and the base albedo under its coating that the dictionary renders, sol
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -209,3 +210,43 @@ def test_a_black_below_what_the_coating_alone_reflects_is_refused(tmp_path, monk
     monkeypatch.chdir(tmp_path)
     with pytest.raises(bp.ReflectorAlbedoError, match=r"black_albedo band R: 0\.024 measured in air.* reads at least"):
         wf.make_plan(_data(roughness=0.3))
+
+
+def test_the_stages_render_the_base_and_the_fit_takes_their_store(tmp_path):
+    """reflector_response, render_shard and assemble_dictionary on a tiny glossy dictionary: the records
+    are those of the solved base, and the fit accepts the store's digest."""
+    import zarr
+    from conftest import render_shard_file, tiny_data
+
+    from stepedge.pipeline.common import effective_config
+    from stepedge.pipeline.dictionary import assemble_dictionary_stage
+    from stepedge.pipeline.fit import checked_dictionary
+    from stepedge.pipeline.reflector import reflector_response_stage
+    from stepedge.pipeline.render_shard import render_shard_stage
+    from stepedge.pipeline.stage import Rule
+    from stepedge.render.dictionary import n_shards
+
+    data = tiny_data(integrator="fast", paths_per_set=1024, passes=4, shard_size=1)
+    data["setup"]["reflector"].update(roughness=0.15)
+    response = tmp_path / "reflector_response.json"
+    reflector_response_stage(Rule(output={"response": str(response)}, params={"config": data}))
+    config = effective_config(data, None, response)
+    assert config.reflector_albedos.solved and config.setup.reflector.white_albedo[0] > PAPER_WHITE[0]
+    shards = [str(tmp_path / f"shard-{i:05d}.npz") for i in range(n_shards(config))]
+    for i, shard in enumerate(shards):
+        inputs, outputs = {"reflector": str(response)}, {"shard": shard}
+        render_shard_stage(Rule(input=inputs, output=outputs, params={"config": data}, wildcards={"shard": f"{i:05d}"}))
+    # the same bytes as the base albedos given as they are, rendered directly
+    direct = render_shard_file(config, 0, tmp_path / "direct.npz")
+    assert direct.read_bytes() == Path(shards[0]).read_bytes()
+    store = tmp_path / "dictionary.zarr"
+    assemble_dictionary_stage(
+        Rule(
+            input={"shards": shards, "reflector": str(response)}, output={"store": str(store)}, params={"config": data}
+        )
+    )
+    attrs = dict(zarr.open(str(store), mode="r").attrs)
+    assert attrs["reflector_albedos"]["white"]["measured"] == list(PAPER_WHITE)
+    assert attrs["reflector_white_albedo"] == list(config.setup.reflector.white_albedo)
+    checked, _ = checked_dictionary(data, store, None, response)
+    assert checked.setup == config.setup
