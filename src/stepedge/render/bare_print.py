@@ -12,20 +12,29 @@ coating alone, with air above) and solves R(rho) = measured for the base albedo,
 Every path of the bare print carries its weight W times rho**n for its n hits of the base, so one
 path set gives the whole response as a polynomial, R(rho) = sum_n c_n rho**n with c_n the mean
 weight of the paths with n hits (:class:`InAirResponse`); it increases with rho, and the solve is a
-bisection on [0, 1]. The largest reachable value is R(1): a measured value above it (beyond its
-Monte Carlo error) cannot be a print of this model, and :func:`solve_base_albedo` refuses it, naming
-what would change it.
+bisection on [0, 1]. The largest reachable value is R(1), the smallest R(0) (what the coating alone
+sends into the camera): a measured value beyond them (and their Monte Carlo error) cannot be a print
+of this model, and :func:`solve_base_albedo` refuses it, naming what would change it.
+
+:func:`resolve_reflector` turns a configuration's albedos into the base albedos the dictionary renders
+(``config.reflector_albedos`` keeps both meanings); a Lambertian print, or
+``setup.reflector.albedo_meaning: base``, takes the value as it is, with no render. The response is a
+function of :func:`response_model` alone, and its key (:func:`response_key`) says whether a cached one
+(:mod:`stepedge.formats.reflector_response`) is this setup's.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from stepedge.config import RenderSettings, Setup
+from stepedge.config import Config, ReflectorAlbedos, RenderSettings, Setup, band_names
+from stepedge.io import import_closure, source_hash
+from stepedge.provenance import json_sha256
 from stepedge.render.setup import COATING, Interface
 from stepedge.seeds import derive_seed, pass_seed
 
@@ -35,8 +44,12 @@ __all__ = [
     "ReflectorAlbedoError",
     "InAirResponse",
     "bare_print_interfaces",
+    "response_model",
+    "response_key",
     "in_air_response",
     "solve_base_albedo",
+    "solve_reflector",
+    "resolve_reflector",
 ]
 
 #: Paths and passes of the bare print's response: a standard error of about 5e-4 on R(1) under the
@@ -76,6 +89,9 @@ class InAirResponse:
     coefficients: np.ndarray
     per_pass: np.ndarray | None
     paths: int
+    #: what determines the response (:func:`response_model`), and its digest (:func:`response_key`)
+    model: Mapping[str, Any] = field(default_factory=dict)
+    key: str = ""
 
     def reflectance(self, rho: float) -> float:
         return float(np.polynomial.polynomial.polyval(rho, self.coefficients))
@@ -104,6 +120,34 @@ class InAirResponse:
         return 0.5 * (lo + hi)
 
 
+def response_model(
+    setup: Setup, settings: RenderSettings, *, paths: int = IN_AIR_PATHS, passes: int = IN_AIR_PASSES
+) -> dict[str, Any]:
+    """Everything that determines the bare print's response in air, JSON-compatible: the reflector's
+    coating and roughness, the interfaces' model, the light, the render settings the fast renderer
+    takes (variant, max_depth, rr_depth, seed), the path count and the renderer's code."""
+    refl = setup.reflector
+    return {
+        "roughness": refl.roughness,
+        "coating_ior": refl.coating_ior,
+        "coating_thickness_mm": refl.coating_thickness_mm,
+        "interfaces": setup.interfaces,
+        "illumination": dataclasses.asdict(setup.illumination),
+        "variant": settings.variant,
+        "max_depth": settings.max_depth,
+        "rr_depth": settings.rr_depth,
+        "seed": settings.seed,
+        "paths": paths,
+        "passes": passes,
+        "code": source_hash(*import_closure("render.bare_print", "render.fastpath")),
+    }
+
+
+def response_key(setup: Setup, settings: RenderSettings) -> str:
+    """SHA-256 of :func:`response_model`: a cached response with this key is this setup's."""
+    return json_sha256(response_model(setup, settings))
+
+
 def in_air_response(
     setup: Setup,
     settings: RenderSettings,
@@ -115,8 +159,12 @@ def in_air_response(
     """Render the bare print in air under the setup's light and camera (the fast renderer, at the
     settings' variant, max_depth and Russian roulette). The seed defaults to one derived from the
     render seed, so the response is a function of the setup and settings."""
+    model = response_model(setup, settings, paths=paths, passes=passes)
+    if seed is not None:  # not the setup's own response: its key says so
+        model["seed"] = {"explicit": int(seed)}
+    key = json_sha256(model)
     if setup.reflector.roughness <= 0:
-        return InAirResponse(coefficients=np.array([0.0, 1.0]), per_pass=None, paths=0)
+        return InAirResponse(coefficients=np.array([0.0, 1.0]), per_pass=None, paths=0, model=model, key=key)
     from stepedge.render.fastpath import FastTracer
 
     tracer = FastTracer(setup, dataclasses.replace(settings, integrator="fast"), stack=bare_print_interfaces)
@@ -129,29 +177,91 @@ def in_air_response(
         rows.append(np.bincount(n_hits, weights=ps.weight) / max(ps.n_paths, 1))
     width = max(r.size for r in rows)
     per_pass = np.stack([np.pad(r, (0, width - r.size)) for r in rows])
-    return InAirResponse(coefficients=per_pass.mean(axis=0), per_pass=per_pass, paths=paths // passes * passes)
+    return InAirResponse(
+        coefficients=per_pass.mean(axis=0),
+        per_pass=per_pass,
+        paths=paths // passes * passes,
+        model=model,
+        key=key,
+    )
 
 
 def solve_base_albedo(
-    response: InAirResponse, measured: Sequence[float], bands: Sequence[str], *, what: str, setup: Setup
+    response: InAirResponse, measured: Sequence[float], bands: Sequence[str], *, what: str
 ) -> tuple[float, ...]:
     """The base albedo of every band whose print reads ``measured`` in air; a value beyond the
-    model's reach (above R(1) by more than 3 standard errors) raises :class:`ReflectorAlbedoError`
-    naming the band, the value and the largest reachable one. ``what`` names the albedos in the
-    message (e.g. ``setup.reflector.white_albedo``)."""
-    top = response.max_reachable
-    allowance = 3.0 * response.stderr(1.0)
+    model's reach (above R(1), or below R(0), the light the coating alone sends into the camera, by more
+    than 3 standard errors) raises :class:`ReflectorAlbedoError` naming the band, the value and the
+    reachable range. ``what`` names the albedos in the message (e.g. ``setup.reflector.white_albedo``)."""
+    top, bottom = response.max_reachable, response.reflectance(0.0)
+    m = response.model
+    model = (
+        f"a print of this model (a base under a coating of IOR {m.get('coating_ior', 0.0):g} and GGX roughness "
+        f"{m.get('roughness', 0.0):g}, {m.get('interfaces', '?')} interfaces, under the setup's light)"
+    )
+    advice = (
+        "Check the calibration, or change the model: a lower setup.reflector.coating_ior or roughness "
+        "reflects less light away from the camera (setup.interfaces: multiple_scattering keeps the light a "
+        "single-scattering rough interface loses); setup.reflector.albedo_meaning: base takes the value as "
+        "the base albedo itself"
+    )
     out = []
     for band, value in zip(bands, measured, strict=True):
-        if value > top + allowance:
-            refl = setup.reflector
+        if value > top + 3.0 * response.stderr(1.0):
             raise ReflectorAlbedoError(
-                f"{what} band {band}: {value:.4g} measured in air, but a print of this model reaches at most "
-                f"{top:.4f} (a white base under a coating of IOR {refl.coating_ior:g} and GGX roughness "
-                f"{refl.roughness:g}, {setup.interfaces} interfaces, under the setup's light). Check the "
-                "calibration, or change the model: a lower setup.reflector.coating_ior or roughness reflects "
-                "less light away from the camera; setup.reflector.albedo_meaning: base takes the value as the "
-                "base albedo itself"
+                f"{what} band {band}: {value:.4g} measured in air, but {model.replace('(a base', '(a white base')} "
+                f"reaches at most {top:.4f}.\n{advice}"
             )
-        out.append(min(response.base_albedo(min(value, top)), 1.0))
+        if value < bottom - 3.0 * response.stderr(0.0):
+            raise ReflectorAlbedoError(
+                f"{what} band {band}: {value:.4g} measured in air, but {model.replace('(a base', '(a black base')} "
+                f"reads at least {bottom:.4f}: its coating alone sends that much of the light into the camera.\n"
+                "Check the calibration, or change the model: a lower setup.reflector.roughness sends less of "
+                "the light into the camera off the coating; setup.reflector.albedo_meaning: base takes the "
+                "value as the base albedo itself"
+            )
+        out.append(min(response.base_albedo(min(max(value, bottom), top)), 1.0))
     return tuple(out)
+
+
+def solve_reflector(
+    given: ReflectorAlbedos, response: InAirResponse, bands: Sequence[str], *, what: str
+) -> ReflectorAlbedos:
+    """The base albedos of a glossy print's measured ones (``given`` unsolved), or ``given`` as it is
+    when solved already (a Lambertian print, or the base given). ``what`` names where the measured
+    values come from (a config key, or the calibration file) in the refusal."""
+    if given.solved:
+        return given
+    assert given.white_measured is not None and given.black_measured is not None
+    white = solve_base_albedo(response, given.white_measured, bands, what=f"{what}white_albedo")
+    black = solve_base_albedo(response, given.black_measured, bands, what=f"{what}black_albedo")
+    return dataclasses.replace(given, white_base=white, black_base=black, max_reachable=response.max_reachable)
+
+
+def resolve_reflector(config: Config, response: InAirResponse | None = None, *, what: str | None = None) -> Config:
+    """The configuration whose ``setup.reflector`` holds the base albedos, the ones rendered, with both
+    meanings in ``config.reflector_albedos``. A glossy print's measured albedos are solved through the
+    bare print's ``response`` in air (rendered here when None; a response of another setup is refused);
+    a Lambertian print or a given base needs no render.
+
+    Raises
+    ------
+    ReflectorAlbedoError
+        For a measured value beyond the model's reach (:func:`solve_base_albedo`).
+    """
+    given = config.reflector_albedos
+    if given.solved:
+        albedos = given
+    else:
+        if response is None:
+            response = in_air_response(config.setup, config.render)
+        elif response.key != response_key(config.setup, config.render):
+            raise ValueError(
+                "the bare print's response in air was rendered for another reflector or render setting "
+                "(its key differs): render it again for this setup"
+            )
+        where = what if what is not None else "setup.reflector."
+        albedos = solve_reflector(given, response, band_names(config.bands), what=where)
+    assert albedos.white_base is not None and albedos.black_base is not None
+    setup = config.setup.replace_reflector(white_albedo=albedos.white_base, black_albedo=albedos.black_base)
+    return dataclasses.replace(config, setup=setup, reflector_albedos=albedos)
