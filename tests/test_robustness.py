@@ -219,8 +219,37 @@ def test_reflector_roughness_row_renders_a_coated_base_with_the_fast_renderer():
     # the row's own base is the coated reflector (the study's base is the bare, Lambertian print) ...
     assert not np.array_equal(rec.row_base[i], rec.base)
     np.testing.assert_array_equal(rec.row_base[rec.parameters.index("reflector_white")], rec.base)
-    # ... and a coated print at zero delta is that base exactly (same seeds)
+    # ... the same print as the Lambertian one in air (its base albedo solved again), and a coated print
+    # at zero delta is that base exactly (same seeds)
     coated = dataclasses.replace(cfg.setup, reflector=dataclasses.replace(cfg.setup.reflector, roughness=0.15))
-    zero, _ = R.render_profiles(coated, cfg.render, st, 0.5, 3.0, "reflector_roughness", 0.0)
+    same = R.SamePrint(cfg.render).same_print(cfg.setup, coated)
+    assert all(b > m for b, m in zip(same.reflector.white_albedo, cfg.setup.reflector.white_albedo))
+    zero, _ = R.render_profiles(same, cfg.render, st, 0.5, 3.0, "reflector_roughness", 0.0)
     np.testing.assert_allclose(zero, rec.row_base[i, 0], rtol=1e-6, atol=1e-9)
     assert all(not np.array_equal(rec.profiles[i, j], rec.row_base[i]) for j in (0, 1))
+    # holding the base albedo instead renders the coated print of the Lambertian print's base
+    held = dataclasses.replace(st, reflector_roughness_holds="base")
+    rec_base = R.render_thickness(cfg.setup, cfg.render, held, 0.5, progress=False)
+    fixed, _ = R.render_profiles(coated, cfg.render, st, 0.5, 3.0, "reflector_roughness", 0.0)
+    np.testing.assert_allclose(fixed, rec_base.row_base[i, 0], rtol=1e-6, atol=1e-9)
+
+
+def test_the_same_print_reads_the_same_in_air_at_every_roughness():
+    from stepedge.render.bare_print import ReflectorAlbedoError, in_air_response
+
+    cfg, _ = _tiny(t_mm=[0.5], mu_per_mm=[3.0], perturbed=["reflector_roughness"])
+    reference = cfg.setup  # a Lambertian print: it reads its albedos in air
+    same_print = R.SamePrint(cfg.render)
+    refl = reference.reflector
+    for roughness in (0.05, 0.15, 0.2):
+        other = dataclasses.replace(reference, reflector=dataclasses.replace(refl, roughness=roughness))
+        same = same_print.same_print(reference, other)
+        check = in_air_response(same, cfg.render, paths=1 << 20, seed=99)  # an independent render of the solved print
+        measured = refl.white_albedo + refl.black_albedo
+        for value, solved in zip(measured, same.reflector.white_albedo + same.reflector.black_albedo):
+            got, sigma = check.reflectance(solved), check.stderr(solved)
+            assert abs(got - value) < 3 * sigma + 1e-12 and abs(got / value - 1) < 0.004, (roughness, got, value)
+    # a glossier coating sends more of the ring's light into the camera than the black print reflects
+    rough = dataclasses.replace(reference, reflector=dataclasses.replace(refl, roughness=0.3))
+    with pytest.raises(ReflectorAlbedoError, match=r"reflector-roughness row at GGX 0.3: black band 0"):
+        same_print.same_print(reference, rough)
