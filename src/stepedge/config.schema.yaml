@@ -323,6 +323,13 @@ properties:
       alpha: {description: "Single-scattering albedos in [0, 1].", type: array, minItems: 1, items: {type: number, minimum: 0, maximum: 1}, default: [0.5, 0.99]}
       g: {description: "Henyey-Greenstein anisotropies in (-1, 1).", type: array, minItems: 1, items: {type: number, exclusiveMinimum: -1, exclusiveMaximum: 1}, default: [0.4]}
       t_mm: {description: Sample thicknesses in mm (> 0)., type: array, minItems: 1, items: {type: number, exclusiveMinimum: 0}, default: [0.5, 1.0]}
+  cost:
+    description: "What a run may cost before it warns: the workflow (snakemake -n included) and stepedge check-config print the expected jobs and core-hours of rendering the dictionary, from the renderer's measured cost per path set (fast) or per record (volpath). Changes no result."
+    type: object
+    default: {}
+    additionalProperties: false
+    properties:
+      warn_core_hours: {description: "Warn before any job when rendering the dictionary is expected to take more core-hours than this.", type: number, exclusiveMinimum: 0, default: 100}
   render:
     description: How records are rendered. Everything here except shard_size and threads determines the records' bytes.
     type: object

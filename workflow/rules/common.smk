@@ -4,7 +4,11 @@
 # also checks the dictionary store and has one that fails its integrity check assembled again.
 from stepedge.pipeline.workflow import code_version, plan_or_exit
 
-PLAN = plan_or_exit(config, main=not (workflow.remote_exec or workflow.subprocess_exec))
+PLAN = plan_or_exit(
+    config,
+    main=not (workflow.remote_exec or workflow.subprocess_exec),
+    local=workflow.local_exec,
+)
 
 
 wildcard_constraints:

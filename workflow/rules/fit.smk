@@ -103,7 +103,7 @@ rule tables:
         runtime=10,
     params:
         config=PLAN.params("export", "material_codes", "bands"),
-        provenance_config=PLAN.config.raw,
+        provenance_config=PLAN.provenance_config,
         version=code_version("stepedge.pipeline.fit"),
     script:
         "../../scripts/tables.py"

@@ -49,6 +49,7 @@ from scipy import ndimage
 from stepedge.capture.calibration import apply_flat_field, to_reflectance
 from stepedge.capture.edge import EdgeLocation, RectifiedCrop, crop_size_px, locate_edge, rectify_crop
 from stepedge.capture.raw import load_raw
+from stepedge.capture.usable_step import check_position_units, check_sampling, check_uncertainty_scale, no_step_reason
 from stepedge.config import DEFAULT_BANDS, ProfileSettings, RecordGeometry
 from stepedge.scale import ReflectanceScale
 
@@ -398,6 +399,8 @@ class CheckedProfile:
     mirrored: bool
     warnings: tuple[str, ...]
     stderr: np.ndarray | None = field(default=None, repr=False)
+    #: why the profile shows no usable step (:func:`stepedge.capture.usable_step.no_step_reason`), or None
+    no_step: str | None = None
 
 
 def _samples_per_pixel(x_mm: np.ndarray, record: RecordGeometry) -> float:
@@ -428,6 +431,8 @@ def user_profile_on_record(
         Naming ``source`` and the problem.
     """
     where = f"{source}: " if source else ""
+    check_position_units(x_mm, record, source)
+    check_sampling(x_mm, record, source)
     grid = user_profile_to_grid(x_mm, values, record, source)
     se = (
         None
@@ -438,6 +443,7 @@ def user_profile_on_record(
         )
     )
     levels = check_profile_levels(grid, record, source, channels)
+    check_uncertainty_scale(grid, se, source, channels)
     notes: list[str] = []
     mirrored = bool(levels.contrast.sum() < -3 * np.sqrt((levels.contrast_se**2).sum()) - MIN_CONTRAST)
     if mirrored:
@@ -455,7 +461,10 @@ def user_profile_on_record(
             f"0 (tolerance {EDGE_TOLERANCE_MM:g} mm): shift x_mm by {-edge:+.3f} mm, so that the edge is at "
             "0 with the black reflector at x < 0"
         )
-    return CheckedProfile(values=grid, edge_mm=edge, mirrored=mirrored, warnings=tuple(notes), stderr=se)
+    no_step = None if edge is not None else no_step_reason(levels.contrast, levels.contrast_se, channels)
+    return CheckedProfile(
+        values=grid, edge_mm=edge, mirrored=mirrored, warnings=tuple(notes), stderr=se, no_step=no_step
+    )
 
 
 def extract_profile(

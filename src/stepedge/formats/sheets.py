@@ -196,7 +196,7 @@ def load_sample_sheet(
     problems: list[str] = []
     rows: list[SampleRow] = []
     seen: dict[tuple[str, float, str, str | None], int] = {}
-    with sheet.open(newline="", encoding="utf-8") as fh:
+    with sheet.open(newline="", encoding="utf-8-sig") as fh:  # a BOM (Excel) is not a column name
         reader = csv.reader((ln for ln in fh), delimiter="\t")
         header, idx, per_band = _sample_header(sheet, next(reader, None), bands)
         band_refused = False
@@ -295,7 +295,9 @@ def _sample_fields(
         fpath = Path()
     else:
         fpath = _resolve(sheet, p_text)
-        if check_files and not fpath.is_file():
+        if check_files and fpath.is_dir():
+            problems.append(f"row {line}: {fpath} is a directory, not a file: give the path of the file itself")
+        elif check_files and not fpath.is_file():
             problems.append(f"row {line}: file {fpath} does not exist")
     return material, t, capture, fpath, problems
 
@@ -363,13 +365,13 @@ _CAL_KEYS = ("colour_checker", "flat_field", "reflector", "square_mm")
 def _read_calibration_mapping(sheet: Path) -> tuple[dict[str, Any], dict[str, str]]:
     """Key -> value, and key -> location text ("row N" or "key 'k'")."""
     if sheet.suffix.lower() in (".yaml", ".yml"):
-        data = load_yaml_text(sheet.read_text(encoding="utf-8"), str(sheet))  # names line and column
+        data = load_yaml_text(sheet.read_text(encoding="utf-8-sig"), str(sheet))  # names line and column
         if not isinstance(data, dict):
             raise ValueError(f"{sheet}: calibration sheet must be a mapping")
         return data, {k: f"key {k!r}" for k in data}
     data: dict[str, Any] = {}
     where: dict[str, str] = {}
-    for line, text in enumerate(sheet.read_text(encoding="utf-8").splitlines(), start=1):
+    for line, text in enumerate(sheet.read_text(encoding="utf-8-sig").splitlines(), start=1):
         if not text.strip() or text.lstrip().startswith("#"):
             continue
         parts = text.split("\t")
@@ -545,6 +547,7 @@ def load_profile_sheet(
             mirrored=p.mirrored,
             warnings=tuple(f"{sheet.path}: row {r.line}: {w}" for w in p.warnings),
             stderr=p.stderr,
+            no_step=p.no_step,
         )
         for r, p in zip(sheet.rows, profiles)
     )

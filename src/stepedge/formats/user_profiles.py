@@ -40,6 +40,8 @@ def read_user_profile_csv(path: str | Path, channels: Sequence[str] = DEFAULT_BA
         Naming the file, the row (line) and the problem.
     """
     p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{p}: is a directory, not a profile file: give the path of the CSV itself")
     if not p.is_file():
         raise ValueError(f"{p}: profile file does not exist")
     try:

@@ -29,6 +29,15 @@ from stepedge.config import (
 from stepedge.formats.sheets import load_calibration_sheet, load_profile_sheet, load_sample_sheet
 from stepedge.formats.store import store_problem
 from stepedge.io import import_closure, source_hash
+from stepedge.pipeline.preflight import (
+    check_dictionary_setup,
+    check_planning_table1,
+    check_profiles_show_a_step,
+    check_results_belong,
+    cost_report,
+    cuda_problem,
+    rebuild_missing_store,
+)
 from stepedge.provenance import content_sha256, record_command
 from stepedge.render.dictionary import n_shards, setup_digest
 from stepedge.render.fastpath import events_per_path
@@ -41,6 +50,7 @@ __all__ = [
     "STORE",
     "Plan",
     "make_plan",
+    "check_plan",
     "plan_or_exit",
     "check_config_files",
     "check_config_files_or_exit",
@@ -144,6 +154,12 @@ class Plan:
             else:
                 out[key] = raw[key]
         return out
+
+    @property
+    def provenance_config(self) -> dict[str, Any]:
+        """The configuration the results' provenance records: all of it but ``cost`` (a warning's
+        threshold, which changes no result)."""
+        return {k: v for k, v in self.config.raw.items() if k != "cost"}
 
     @property
     def default_targets(self) -> list[str]:
@@ -271,6 +287,7 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
     """Validate the configuration and derive what the rules need (raises ConfigError)."""
     config = load_config(data)
     check_band_usage(config)
+    check_planning_table1(config)
     shards = tuple(f"results/dictionary/shards/shard-{i:05d}.npz" for i in range(n_shards(config)))
     r = config.render
     if r.integrator == "fast":
@@ -312,6 +329,7 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
                 channels=band_names(config.bands),
             )
             notes += [w for p in profiles for w in p.warnings]
+            notes += check_profiles_show_a_step(samples.path, samples.rows, profiles)
         else:
             samples = load_sample_sheet(
                 config.samples_path, config.materials, thicknesses_mm=config.grid.t_mm, bands=band_names(config.bands)
@@ -379,25 +397,63 @@ def mark_store_for_rebuild(store: str | Path = STORE) -> str | None:
     return problem
 
 
-def plan_or_exit(data: Mapping[str, Any], *, main: bool = True) -> Plan:
-    """:func:`make_plan`, or stop the workflow before any job with the configuration error. ``main``: this
-    is the Snakemake process that schedules the jobs (not a job re-reading the workflow on a cluster node),
-    which checks the dictionary store and has a failed one rebuilt (:func:`mark_store_for_rebuild`)."""
+def check_plan(data: Mapping[str, Any], *, local: bool = True, root: str | Path = ".") -> tuple[Plan, list[str]]:
+    """The workflow's verdict on a configuration, before any job: :func:`make_plan`, the machine (a CUDA
+    variant where ``local`` jobs find no GPU) and what ``root``'s ``results/`` holds (another
+    configuration's materials). Returns the plan and the lines to print (its summary, its expected cost
+    and its warnings, prefixed ``warning: ``). ``stepedge check-config`` calls it as the Snakefile does.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, row, key or value and what to do.
+    """
     try:
         plan = make_plan(data)
-    except (ConfigError, ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError) as exc:
+        raise ConfigError(str(exc)) from None
+    problem = cuda_problem(plan.config.render.variant) if local else None
+    if problem is not None:
+        raise ConfigError(
+            f"render.variant: {plan.config.render.variant!r} needs a GPU, and {problem}: use llvm_ad_rgb (the "
+            "CPU), or run where a GPU is visible"
+        )
+    check_results_belong(plan, root)
+    g = plan.config.grid
+    lines = [
+        f"dictionary of {g.size} records (t {len(g.t_mm)} x g {len(g.g)} x mu {len(g.mu_per_mm)} "
+        f"x alpha {len(g.alpha)}) in {len(plan.shard_paths)} shards, setup digest {plan.digest[:12]}"
+    ]
+    cost, too_much = cost_report(plan)
+    lines.append(cost)
+    lines += [f"warning: {note}" for note in (*plan.warnings, *([too_much] if too_much else []))]
+    return plan, lines
+
+
+def plan_or_exit(data: Mapping[str, Any], *, main: bool = True, local: bool = True) -> Plan:
+    """:func:`check_plan`, or stop the workflow before any job with the configuration error. ``main``: this
+    is the Snakemake process that schedules the jobs (not a job re-reading the workflow on a cluster node),
+    which checks the dictionary store and has a failed one rebuilt (:func:`mark_store_for_rebuild`), one
+    rendered for another setup rendered again and a missing one assembled again
+    (:mod:`stepedge.pipeline.preflight`). ``local``: the jobs run on this machine."""
+    try:
+        plan, lines = check_plan(data, local=local and main)
+    except ConfigError as exc:
         print(f"stepedge: configuration error: {exc}", file=sys.stderr)
         raise SystemExit(1) from None
-    g = plan.config.grid
-    print(
-        f"stepedge: dictionary of {g.size} records (t {len(g.t_mm)} x g {len(g.g)} x mu {len(g.mu_per_mm)} "
-        f"x alpha {len(g.alpha)}) in {len(plan.shard_paths)} shards, setup digest {plan.digest[:12]}",
-        file=sys.stderr,
-    )
-    for note in plan.warnings:
-        print(f"stepedge: warning: {note}", file=sys.stderr)
+    for line in lines:
+        print(f"stepedge: {line}", file=sys.stderr)
     if main:
         record_command(sys.argv)  # for the results' provenance; the jobs inherit it
+        for note in check_dictionary_setup(plan):
+            print(f"stepedge: {note}", file=sys.stderr)
+        dated = rebuild_missing_store()
+        if dated:
+            print(
+                f"stepedge: {STORE} is missing while results made from it remain ({', '.join(dated)}): it is "
+                "assembled again, and they are redone",
+                file=sys.stderr,
+            )
         problem = mark_store_for_rebuild(STORE)
         if problem is not None:
             print(f"stepedge: {problem.splitlines()[0]}", file=sys.stderr)

@@ -1,0 +1,299 @@
+"""What a planned run checks before its first job besides the configuration: the machine (a CUDA variant
+needs a GPU), the inputs other runs made (a previous ``table1.json``), what ``results/`` already holds
+(another configuration's materials, a dictionary from another setup, a deleted store) and what the run
+will cost.
+
+The Snakefile (through :func:`stepedge.pipeline.workflow.plan_or_exit`) and ``stepedge check-config`` call
+the same functions, so that both give the workflow's verdict. Nothing here imports Snakemake.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from stepedge.config import Config, ConfigError, band_names
+from stepedge.formats.results_json import read_results_json
+from stepedge.formats.setup_stamp import read_setup_stamp, recorded_digest, write_setup_stamp
+from stepedge.render.fastpath import events_per_path
+from stepedge.render.volpath import band_groups
+
+if TYPE_CHECKING:
+    from stepedge.pipeline.workflow import Plan
+
+__all__ = [
+    "SETUP_STAMP",
+    "STORE_CONSUMERS",
+    "RunCost",
+    "run_cost",
+    "cost_report",
+    "check_profiles_show_a_step",
+    "check_planning_table1",
+    "cuda_problem",
+    "check_results_belong",
+    "check_dictionary_setup",
+    "rebuild_missing_store",
+]
+
+SETUP_STAMP = "results/dictionary/setup.json"
+STORE = "results/dictionary/dictionary.zarr"
+#: One output of every rule that reads the dictionary store (globs under the workflow's directory).
+STORE_CONSUMERS = (
+    "results/dictionary/fig7_dictionary.png",
+    "results/fit/measurement.json",
+    "results/materials/*/fit.json",
+    "results/table1.csv",
+    "results/planning/plan.json",
+)
+#: Measured throughputs (this project's machine, one thread): the fast renderer's path events
+#: (:func:`stepedge.render.fastpath.events_per_path`) per second, its fixed cost of one pass of a path set
+#: in seconds, and stock volpath's paths per second (as in stepedge.pipeline.workflow).
+FAST_EVENTS_PER_SECOND = 5.0e6
+FAST_PASS_SECONDS = 0.15
+VOLPATH_PATHS_PER_SECOND = 40_000.0
+
+
+# ------------------------------------------------------------------------------------------------ cost
+
+
+@dataclass(frozen=True)
+class RunCost:
+    """A whole run's expected cost: its jobs (the render jobs among them) and the core-hours of rendering
+    the dictionary, ``per_set_s`` the mean core-seconds of one path set (fast) or one record (volpath)."""
+
+    jobs: int
+    render_jobs: int
+    core_hours: float
+    per_set_s: float
+    unit: str
+
+
+def run_cost(plan: Plan) -> RunCost:
+    """The expected cost of ``plan`` run from nothing (:class:`RunCost`): the dictionary's rendering from
+    the renderer's measured throughput, and the jobs of every rule of the default target."""
+    config = plan.config
+    g, r = config.grid, config.render
+    if r.integrator == "fast":  # one path set per (t, g, mu) serves the whole alpha axis
+        seconds = len(g.g) * sum(
+            r.paths_per_set * events_per_path(mu * t, r.max_depth) / FAST_EVENTS_PER_SECOND
+            + FAST_PASS_SECONDS * r.passes
+            for t in g.t_mm
+            for mu in g.mu_per_mm
+        )
+        units, unit = len(g.t_mm) * len(g.g) * len(g.mu_per_mm), "path set"
+    else:
+        per_record = r.spp * config.setup.record.pixels * len(band_groups(len(config.bands)))
+        seconds = g.size * per_record / VOLPATH_PATHS_PER_SECOND
+        units, unit = g.size, "record"
+    materials = len(plan.materials)
+    jobs = (
+        len(plan.shard_paths)
+        + 3  # setup stamp, assembly, the dictionary's figure
+        + (1 if plan.calibration_files else 0)
+        + (3 * materials + 2 if materials else 0)  # profiles, fit, render-back each; global fit, tables
+        + len(config.robustness.t_mm)
+        + 2  # robustness analysis, all
+    )
+    return RunCost(
+        jobs=jobs,
+        render_jobs=len(plan.shard_paths),
+        core_hours=seconds / 3600,
+        per_set_s=seconds / max(units, 1),
+        unit=unit,
+    )
+
+
+def cost_report(plan: Plan) -> tuple[str, str | None]:
+    """The line saying what ``plan`` costs, and a warning when it is above ``cost.warn_core_hours``."""
+    cost = run_cost(plan)
+    limit = float(plan.config.raw["cost"]["warn_core_hours"])
+    line = (
+        f"expected cost from nothing: {cost.jobs} jobs ({cost.render_jobs} render jobs), about "
+        f"{cost.core_hours:.3g} core-hours of rendering ({plan.config.grid.size} records, "
+        f"{cost.per_set_s:.3g} core-seconds per {cost.unit} with render.integrator {plan.config.render.integrator})"
+    )
+    warning = None
+    if cost.core_hours > limit:
+        cores = os.cpu_count() or 1
+        warning = (
+            f"the dictionary takes about {cost.core_hours:.3g} core-hours ({cost.core_hours / cores:.3g} "
+            f"hours on this machine's {cores} cores), above cost.warn_core_hours {limit:g}: check grid "
+            "and render (paths_per_set, spp) first, run it on a cluster (docs/cluster.md), or raise "
+            "cost.warn_core_hours"
+        )
+    return line, warning
+
+
+# ------------------------------------------------------------------------------------------- inputs
+
+
+def check_profiles_show_a_step(sheet: Path, rows: Sequence[Any], profiles: Sequence[Any]) -> list[str]:
+    """User-given profiles without a usable step (:attr:`stepedge.capture.profile.CheckedProfile.no_step`):
+    a material none of whose profiles shows one is refused (there is nothing to fit); otherwise each such
+    profile gets a warning (a thick, opaque sample may be flat). Returns the warnings."""
+    by_material: dict[str, list[tuple[Any, Any]]] = {}
+    for row, profile in zip(rows, profiles):
+        by_material.setdefault(row.material, []).append((row, profile))
+    notes = []
+    for material, pairs in by_material.items():
+        flat = [(row, p) for row, p in pairs if p.no_step]
+        if flat and len(flat) == len(pairs):
+            row, p = flat[0]
+            lines = ", ".join(str(r.line) for r, _ in flat)
+            raise ConfigError(
+                f"{sheet}: {material}: no profile shows a step (rows {lines}): row {row.line}: {row.path}: "
+                f"{p.no_step}; check the files, or remove {material} from materials"
+            )
+        notes += [f"{sheet}: row {row.line}: {row.path}: {p.no_step}; it adds nothing to the fit" for row, p in flat]
+    return notes
+
+
+def check_planning_table1(config: Config) -> None:
+    """``planning.source: table1``: the previous results, when they exist already, are a results JSON
+    (``results/table1.json``, not the CSV) of this configuration's bands. A missing one may be this
+    workflow's own Table 1, made before the plan."""
+    st = config.planning
+    if st.source != "table1":
+        return
+    path = Path(st.table1)
+    if not path.exists():
+        return
+    if path.is_dir():
+        raise ConfigError(f"planning.table1: {path} is a directory; give the table1.json of a previous run")
+    try:
+        result = read_results_json(path)
+    except ValueError as exc:
+        csv = path.suffix.lower() in (".csv", ".tsv", ".md")
+        raise ConfigError(
+            f"planning.table1: {path} is not the results JSON of a run"
+            f"{' (a table: the plan needs the intervals of table1.json)' if csv else ''}: "
+            f"{str(exc).splitlines()[0]}; give results/table1.json of a previous run"
+        ) from None
+    have = sorted({f.channel for f in result.constrained})
+    other = [c for c in have if c not in band_names(config.bands)]
+    if other:
+        raise ConfigError(
+            f"planning.table1: {path} holds channels {have}, of which {other} are not bands of this "
+            f"configuration (bands: {list(band_names(config.bands))}): plan with the bands the results were "
+            "measured in, or with planning.source: ranges"
+        )
+
+
+def cuda_problem(variant: str) -> str | None:
+    """Why a CUDA ``variant`` cannot run on this machine (no driver, or no GPU), or None (any other
+    variant, or a visible GPU). Asks the CUDA driver itself, as Dr.Jit does, without loading Mitsuba."""
+    if not variant.startswith("cuda"):
+        return None
+    try:
+        lib = ctypes.CDLL("libcuda.so.1")
+    except OSError:
+        return "no CUDA driver (libcuda.so.1) on this machine"
+    count = ctypes.c_int(0)
+    if lib.cuInit(0) != 0 or lib.cuDeviceGetCount(ctypes.byref(count)) != 0 or count.value < 1:
+        return "the CUDA driver finds no GPU on this machine"
+    return None
+
+
+# ------------------------------------------------------------------------------------------ results/
+
+
+def check_results_belong(plan: Plan, root: str | Path = ".") -> None:
+    """Refuse a measurement whose ``results/materials/`` holds materials this configuration does not
+    measure: another configuration's results would stand beside its own (and its Table 1 would look
+    like theirs)."""
+    if not plan.materials:
+        return
+    base = Path(root) / "results" / "materials"
+    if not base.is_dir():
+        return
+    foreign = sorted(
+        d.name
+        for d in base.iterdir()
+        if d.is_dir() and d.name not in plan.materials and any((d / f).exists() for f in ("fit.json", "profiles.csv"))
+    )
+    if foreign:
+        listed = " ".join(f"results/materials/{m}" for m in foreign)
+        raise ConfigError(
+            f"results/materials/ holds results of {foreign}, which this configuration does not measure "
+            f"(materials: {list(plan.materials)}): they come from another configuration, and this run would "
+            f"mix the two in one results/. Run this configuration in a directory of its own (snakemake "
+            f"--directory DIR), or remove them (rm -r {listed})"
+        )
+
+
+def _expected_digest(plan: Plan, root: Path) -> str | None:
+    """The setup digest this plan's shards and store must record; None when it depends on a calibration
+    not made yet."""
+    if plan.config.albedo_source != "calibration":
+        return plan.digest
+    from stepedge.pipeline.common import effective_config
+    from stepedge.render.dictionary import setup_digest
+
+    calibration = root / "results" / "calibration" / "calibration.json"
+    if not calibration.is_file():
+        return None
+    try:
+        return setup_digest(effective_config(plan.params("setup", "grid", "render"), calibration))
+    except (ValueError, OSError, KeyError):
+        return None  # the calibration is remade, and the shards with it
+
+
+def check_dictionary_setup(plan: Plan, root: str | Path = ".") -> list[str]:
+    """Have a dictionary rendered for another setup (shards or store recording another setup digest, e.g.
+    another seed or gel, or copied from elsewhere) rendered again: the setup stamp (:data:`SETUP_STAMP`,
+    an input of every render job) is written anew, newer than every shard, so that every shard, the
+    store and what uses them are redone (a store alone from another setup is dated back and assembled
+    again). A stamp that is missing while the shards are sound is written, dated
+    back, so that nothing reruns. Nothing else is touched (a dry run sees the same). Returns messages."""
+    root = Path(root)
+    stamp = root / SETUP_STAMP
+    expected = _expected_digest(plan, root)
+    present = [p for p in (root / s for s in (*plan.shard_paths, STORE)) if p.exists()]
+    foreign = []
+    if expected is not None:
+        foreign = [(p, d) for p in present if (d := recorded_digest(p)) is not None and d != expected]
+    stamped = read_setup_stamp(stamp) if stamp.exists() else None
+    if foreign and all(p.name == Path(STORE).name for p, _ in foreign):  # the shards are sound
+        for p in (root / STORE / ".snakemake_timestamp", root / STORE):
+            if p.exists():
+                os.utime(p, (0, 0), follow_symlinks=False)
+        return [
+            f"{STORE} was assembled for another setup (setup digest {foreign[0][1][:12]}, this configuration's "
+            f"{str(expected)[:12]}): it is assembled again from the shards, and everything made from it redone"
+        ]
+    if foreign:
+        p, d = foreign[0]
+        more = f" (and {len(foreign) - 1} more)" if len(foreign) > 1 else ""
+        write_setup_stamp(stamp, plan.digest)  # newer than every shard: all are rendered again
+        return [
+            f"{p.relative_to(root)}{more} was rendered for another setup (setup digest {d[:12]}, this "
+            f"configuration's {str(expected)[:12]}): the dictionary is rendered again, and everything made "
+            "from it redone"
+        ]
+    if stamp.exists() and stamped == plan.digest:
+        return []
+    if stamp.exists() and expected is None:
+        write_setup_stamp(stamp, plan.digest)  # made for another setup, the shards not judged yet: render again
+        return []
+    if present:  # the shards are this setup's (or there are none yet): no rerun for the stamp itself
+        write_setup_stamp(stamp, plan.digest)
+        os.utime(stamp, (0, 0))
+    return []
+
+
+def rebuild_missing_store(root: str | Path = ".") -> list[str]:
+    """A dictionary store that is missing while results made from it remain is assembled again: Snakemake
+    makes a missing intermediate only for a job that has to run, so the outputs of the rules that read
+    the store (:data:`STORE_CONSUMERS`) are dated back to the epoch, and are redone after it. Returns
+    the dated files."""
+    root = Path(root)
+    if (root / STORE).exists():
+        return []
+    dated = sorted(str(p.relative_to(root)) for pattern in STORE_CONSUMERS for p in root.glob(pattern) if p.is_file())
+    for rel in dated:
+        os.utime(root / rel, (0, 0))
+    return dated
