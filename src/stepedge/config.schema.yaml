@@ -329,7 +329,7 @@ properties:
     default: {}
     additionalProperties: false
     properties:
-      warn_core_hours: {description: "Warn before any job when rendering the dictionary is expected to take more core-hours than this.", type: number, exclusiveMinimum: 0, default: 100}
+      warn_core_hours: {description: "Warn before any job when rendering the dictionary is expected to take more core-hours than this (the paper's dictionary with config/paper.yaml: about 0.5).", type: number, exclusiveMinimum: 0, default: 2}
   render:
     description: How records are rendered. Everything here except shard_size and threads determines the records' bytes.
     type: object

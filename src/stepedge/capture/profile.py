@@ -443,7 +443,7 @@ def user_profile_on_record(
         )
     )
     levels = check_profile_levels(grid, record, source, channels)
-    check_uncertainty_scale(grid, se, source, channels)
+    check_uncertainty_scale(values, stderr, source, channels)  # as the file gives them
     notes: list[str] = []
     mirrored = bool(levels.contrast.sum() < -3 * np.sqrt((levels.contrast_se**2).sum()) - MIN_CONTRAST)
     if mirrored:

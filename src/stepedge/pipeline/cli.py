@@ -87,11 +87,32 @@ def _record(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_config(args: argparse.Namespace) -> int:
-    from stepedge.config import read_config_file
+#: The workflow's own configuration file (the Snakefile's ``configfile:``), which others given to it extend.
+WORKFLOW_CONFIG = Path("config/config.yaml")
 
-    cfg = read_config_file(args.config)
-    print(f"{args.config}: valid; {cfg.grid.size} records")
+
+def _merged(base: dict, over: dict) -> dict:
+    """``over`` laid over ``base`` key by key, as Snakemake lays a ``--configfile`` over ``configfile:``."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def _check_config(args: argparse.Namespace) -> int:
+    """The workflow's verdict on ``args.config`` run in this directory (``stepedge run --configfile
+    CONFIG``): the Snakefile's own checks (:func:`stepedge.pipeline.workflow.check_plan`) on the file laid
+    over ``config/config.yaml`` where there is one, its expected cost and its warnings."""
+    from stepedge.config import check_config_file
+    from stepedge.pipeline.workflow import check_plan
+
+    data = check_config_file(args.config)
+    if WORKFLOW_CONFIG.is_file() and Path(args.config).resolve() != WORKFLOW_CONFIG.resolve():
+        data = _merged(check_config_file(WORKFLOW_CONFIG), data)
+    plan, lines = check_plan(data)
+    for line in lines:
+        print(f"stepedge: {line}", file=sys.stderr)
+    print(f"{args.config}: valid for the workflow; {plan.config.grid.size} records")
     return 0
 
 
@@ -160,7 +181,10 @@ def main(argv: list[str] | None = None) -> int:
     rec.add_argument("--plot", help="PNG file with the profile per channel")
     rec.add_argument("--force", action="store_true", help="replace an existing --out file")
     rec.set_defaults(func=_record)
-    chk = sub.add_parser("check-config", help="validate a configuration file")
+    chk = sub.add_parser(
+        "check-config",
+        help="the workflow's verdict on a configuration file (laid over config/config.yaml here), and its cost",
+    )
     chk.add_argument("config")
     chk.set_defaults(func=_check_config)
     run = sub.add_parser(

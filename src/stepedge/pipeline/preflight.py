@@ -49,12 +49,14 @@ STORE_CONSUMERS = (
     "results/table1.csv",
     "results/planning/plan.json",
 )
-#: Measured throughputs (this project's machine, one thread): the fast renderer's path events
-#: (:func:`stepedge.render.fastpath.events_per_path`) per second, its fixed cost of one pass of a path set
-#: in seconds, and stock volpath's paths per second (as in stepedge.pipeline.workflow).
-FAST_EVENTS_PER_SECOND = 5.0e6
-FAST_PASS_SECONDS = 0.15
-VOLPATH_PATHS_PER_SECOND = 40_000.0
+#: Measured costs on this project's machine (docs/speed.md; the render jobs' runtime resources are
+#: sized with wider margins in stepedge.pipeline.workflow): the fast renderer's path events
+#: (:func:`stepedge.render.fastpath.events_per_path`) per CPU-second, from config/paper.yaml's 836 path
+#: sets of 360,448 paths in 0.43 CPU-hours; a render job's start on an empty kernel cache (CPU seconds);
+#: stock volpath's paths per second and thread (README, "Speed").
+FAST_EVENTS_PER_CPU_SECOND = 1.49e7
+JOB_START_SECONDS = 1.2
+VOLPATH_PATHS_PER_SECOND = 54_494.0
 
 
 # ------------------------------------------------------------------------------------------------ cost
@@ -79,8 +81,7 @@ def run_cost(plan: Plan) -> RunCost:
     g, r = config.grid, config.render
     if r.integrator == "fast":  # one path set per (t, g, mu) serves the whole alpha axis
         seconds = len(g.g) * sum(
-            r.paths_per_set * events_per_path(mu * t, r.max_depth) / FAST_EVENTS_PER_SECOND
-            + FAST_PASS_SECONDS * r.passes
+            r.paths_per_set * events_per_path(mu * t, r.max_depth) / FAST_EVENTS_PER_CPU_SECOND
             for t in g.t_mm
             for mu in g.mu_per_mm
         )
@@ -89,6 +90,7 @@ def run_cost(plan: Plan) -> RunCost:
         per_record = r.spp * config.setup.record.pixels * len(band_groups(len(config.bands)))
         seconds = g.size * per_record / VOLPATH_PATHS_PER_SECOND
         units, unit = g.size, "record"
+    seconds += JOB_START_SECONDS * len(plan.shard_paths)
     materials = len(plan.materials)
     jobs = (
         len(plan.shard_paths)
