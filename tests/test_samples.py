@@ -105,8 +105,11 @@ def test_user_profiles(tree):
     assert p.values.shape == (11, 3)
     with pytest.raises(ValueError, match=r"p2\.csv: row 4: non-numeric"):
         read_user_profile_csv(bad)
+    stepped = tree / "p1_step.csv"  # a profile the sheet takes: a step, finer than the record's pixels
+    fine = np.linspace(-5, 5, 401)
+    stepped.write_text("x_mm,R,G,B\n" + "".join(f"{v},{0.1 + 0.4 / (1 + np.exp(-v / 0.2))},0.2,0.3\n" for v in fine))
     sheet = tree / "profiles.tsv"
-    sheet.write_text(HEADER + "vero_white\t0.5\t1\tp1.csv\nvero_white\t1.0\t1\tp2.csv\n")
+    sheet.write_text(HEADER + "vero_white\t0.5\t1\tp1_step.csv\nvero_white\t1.0\t1\tp2.csv\n")
     with pytest.raises(ValueError, match=r"profiles\.tsv: row 3: .*p2\.csv"):
         sm.load_profile_sheet(sheet, MATERIALS, record=RECORD)
     nohead = tree / "p3.csv"
