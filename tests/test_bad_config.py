@@ -201,3 +201,69 @@ def test_one_file_given_as_two_captures_stops_naming_both_rows(tmp_path):
     res = _dry_run(work)
     assert res.returncode == 1, res.stdout[-2000:]
     assert "row 3:" in res.stderr and "(row 2)" in res.stderr and "its own file" in res.stderr, res.stderr[-2000:]
+
+
+def test_the_expected_cost_is_the_measured_one_and_warns_above_the_threshold():
+    """The paper's dictionary (config/paper.yaml over config/config.yaml): docs/speed.md measured 0.46
+    core-hours in CPU time for its 105 render jobs; a grid ten times larger in g and t warns."""
+    from conftest import REPO
+
+    from stepedge.config import check_config_file
+    from stepedge.pipeline.preflight import cost_report, run_cost
+    from stepedge.pipeline.workflow import make_plan
+
+    data = merged(check_config_file(REPO / "config" / "config.yaml"), check_config_file(REPO / "config" / "paper.yaml"))
+    cost = run_cost(make_plan(data))
+    assert cost.render_jobs == 105 and cost.jobs > cost.render_jobs
+    assert 0.40 < cost.core_hours < 0.52, cost
+    assert cost_report(make_plan(data))[1] is None
+    big = merged(data, {"grid": {"t_mm": [0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0], "g": [i / 20 for i in range(18)]}})
+    line, warning = cost_report(make_plan(big))
+    assert "core-hours of rendering" in line and warning is not None and "cost.warn_core_hours 2" in warning
+    assert cost_report(make_plan(merged(big, {"cost": {"warn_core_hours": 1000}})))[1] is None
+
+
+def test_another_configurations_materials_in_results_are_refused(tmp_path, monkeypatch):
+    from conftest import PROFILE_MATERIALS, profile_workflow
+
+    from stepedge.pipeline.preflight import check_results_belong
+    from stepedge.pipeline.workflow import make_plan
+
+    work = profile_workflow(tmp_path / "w")
+    monkeypatch.chdir(work)
+    plan = make_plan(merged(tiny_data(), {"samples": "config/profiles.tsv", "sample_input": "profiles",
+                                          "materials": list(PROFILE_MATERIALS)}))  # fmt: skip
+    check_results_belong(plan, work)  # no results yet
+    (work / "results" / "materials" / "Yellow").mkdir(parents=True)
+    check_results_belong(plan, work)  # an empty folder holds no results
+    (work / "results" / "materials" / "Yellow" / "fit.json").write_text("{}")
+    with pytest.raises(ConfigError, match=r"holds results of \['Yellow'\].*rm -r results/materials/Yellow"):
+        check_results_belong(plan, work)
+
+
+def test_shards_of_another_setup_get_a_new_setup_stamp_and_sound_ones_an_old_one(tmp_path):
+    import os
+
+    from stepedge.formats.setup_stamp import read_setup_stamp
+    from stepedge.pipeline.preflight import SETUP_STAMP, check_dictionary_setup, rebuild_missing_store
+    from stepedge.pipeline.workflow import make_plan
+
+    data = tiny_data()
+    plan = make_plan(data)
+    shards = tmp_path / "results" / "dictionary" / "shards"
+    shards.mkdir(parents=True)
+    render_all_shards(load_config(data), shards)
+    assert check_dictionary_setup(plan, tmp_path) == []  # sound shards, no stamp: one dated back
+    stamp = tmp_path / SETUP_STAMP
+    assert read_setup_stamp(stamp) == plan.digest and stamp.stat().st_mtime == 0
+    other = make_plan(tiny_data(seed=8))
+    notes = check_dictionary_setup(other, tmp_path)  # the shards are seed 7's
+    assert len(notes) == 1 and "shard-00000.npz (and 2 more) was rendered for another setup" in notes[0]
+    assert read_setup_stamp(stamp) == other.digest
+    assert stamp.stat().st_mtime > max(p.stat().st_mtime for p in shards.iterdir())
+    # a missing store whose readers' outputs remain: they are dated back
+    fit = tmp_path / "results" / "fit" / "measurement.json"
+    fit.parent.mkdir(parents=True)
+    fit.write_text("{}")
+    assert rebuild_missing_store(tmp_path) == ["results/fit/measurement.json"]
+    assert os.stat(fit).st_mtime == 0

@@ -271,8 +271,10 @@ def test_a_plan_from_a_previous_table1_recommends_thicknesses_for_its_channels(c
     data["planning"] = {"source": "table1", "table1": "old.json"}
     (work / CONFIG).write_text(yaml.safe_dump(data))
     _refused(_dry(work), "planning.table1: old.json holds channels ['B', 'G', 'NIR']", "of which ['NIR']")
-    labels = {t.label for t in plan.targets} if hasattr(plan, "targets") else None
-    assert plan.recommended.n_points == 2 * 3, plan.recommended
-    assert set(plan.recommended.thicknesses_mm) <= {0.5, 1.0} and len(plan.recommended.thicknesses_mm) >= 2
-    if labels is not None:
-        assert labels == {f"{m} {c}" for m in PROFILE_MATERIALS for c in "RGB"}
+    channels = {f"{m} {c}" for m in PROFILE_MATERIALS for c in "RGB"}
+    assert {t.label for t in plan.targets} == channels == set(plan.recommended.per_target)
+    fits = {f"{f['material']} {f['channel']}": f for f in json.loads(table1.read_text())["constrained"]}
+    for t in plan.targets:  # each target spans its channel's fitted medium
+        assert t.mu_per_mm[0] <= fits[t.label]["mu_per_mm"] <= t.mu_per_mm[1], t
+    rec = plan.recommended
+    assert set(rec.thicknesses_mm) == {0.5, 1.0} and 0 < rec.n_discriminable <= rec.n_points, rec
