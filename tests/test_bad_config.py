@@ -7,6 +7,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from conftest import merged, render_all_shards, tiny_data
 
@@ -213,10 +214,11 @@ def test_the_expected_cost_is_the_measured_one_and_warns_above_the_threshold():
     from stepedge.pipeline.workflow import make_plan
 
     data = merged(check_config_file(REPO / "config" / "config.yaml"), check_config_file(REPO / "config" / "paper.yaml"))
-    cost = run_cost(make_plan(data))
+    paper = make_plan(data)
+    cost = run_cost(paper)
     assert cost.render_jobs == 105 and cost.jobs > cost.render_jobs
     assert 0.40 < cost.core_hours < 0.52, cost
-    assert cost_report(make_plan(data))[1] is None
+    assert cost_report(paper)[1] is None
     big = merged(data, {"grid": {"t_mm": [0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0], "g": [i / 20 for i in range(18)]}})
     line, warning = cost_report(make_plan(big))
     assert "core-hours of rendering" in line and warning is not None and "cost.warn_core_hours 2" in warning
@@ -267,3 +269,97 @@ def test_shards_of_another_setup_get_a_new_setup_stamp_and_sound_ones_an_old_one
     fit.write_text("{}")
     assert rebuild_missing_store(tmp_path) == ["results/fit/measurement.json"]
     assert os.stat(fit).st_mtime == 0
+
+
+# the checks tests/test_bad_runs.py drives through the workflow, called directly (fast tier)
+
+RECORD = load_config(tiny_data()).setup.record
+X_MM = np.linspace(-6, 6, 481)
+
+
+def _checked(x, v, sd=None):
+    from stepedge.capture.profile import user_profile_on_record
+
+    return user_profile_on_record(x, v, RECORD, source="p.csv", stderr=sd)
+
+
+def test_profiles_without_a_usable_step_are_refused_or_flagged():
+    from conftest import step_profile
+
+    step = step_profile(X_MM, 0.5, 0.05, 0.5)
+    assert _checked(X_MM, step).no_step is None
+    ramp = np.array([[0.05] * 3, [0.27] * 3, [0.5] * 3])
+    with pytest.raises(ValueError, match=r"p\.csv: 3 positions, 1 of them on the record, 6 mm apart: coarser"):
+        _checked(np.array([-6.0, 0.0, 6.0]), ramp)
+    with pytest.raises(ValueError, match=r"R_sd 10, G_sd 10, B_sd 10, median\) exceed the profile's whole range"):
+        _checked(X_MM, step, np.full_like(step, 10.0))
+    assert _checked(X_MM, step, np.full_like(step, 0.01)).no_step is None
+    flat = _checked(X_MM, np.full((X_MM.size, 3), 0.3))
+    assert flat.no_step is not None and "no step at the edge" in flat.no_step
+
+
+def test_a_material_without_a_step_in_any_profile_is_refused_and_one_flat_profile_warned():
+    from types import SimpleNamespace as NS
+
+    from stepedge.pipeline.preflight import check_profiles_show_a_step
+
+    rows = [NS(material="Cyan", line=2 + i, path=f"c{i}.csv") for i in range(2)]
+    flat, good = NS(no_step="no step at the edge: ..."), NS(no_step=None)
+    with pytest.raises(ConfigError, match=r"s\.tsv: Cyan: no profile shows a step \(rows 2, 3\): row 2: c0\.csv"):
+        check_profiles_show_a_step("s.tsv", rows, [flat, flat])
+    (note,) = check_profiles_show_a_step("s.tsv", rows, [good, flat])
+    assert note.startswith("s.tsv: row 3: c1.csv: no step at the edge") and "adds nothing to the fit" in note
+
+
+def test_positions_in_micrometres_are_named_as_such():
+    from conftest import step_profile
+
+    with pytest.raises(ValueError, match=r"must be in millimetres; they look like micrometres: divide x_mm by 1000"):
+        _checked(X_MM * 1000, step_profile(X_MM, 0.5, 0.05, 0.5))
+
+
+def test_a_sheet_with_a_bom_reads_and_a_directory_or_an_empty_config_is_named(tmp_path):
+    from stepedge.config import check_config_file
+    from stepedge.formats.sheets import load_sample_sheet
+    from stepedge.formats.user_profiles import read_user_profile_csv
+
+    (tmp_path / "a.dng").write_bytes(b"")
+    (tmp_path / "raws").mkdir()
+    sheet = tmp_path / "samples.tsv"
+    sheet.write_bytes(b"\xef\xbb\xbfmaterial\tthickness_mm\tcapture\tpath\nCyan\t0.5\t1\ta.dng\n")
+    assert [r.material for r in load_sample_sheet(sheet).rows] == ["Cyan"]
+    sheet.write_text("material\tthickness_mm\tcapture\tpath\nCyan\t0.5\t1\traws\n")
+    with pytest.raises(ValueError, match=r"row 2: .*raws is a directory, not a file"):
+        load_sample_sheet(sheet)
+    with pytest.raises(ValueError, match=r"raws: is a directory, not a profile file"):
+        read_user_profile_csv(tmp_path / "raws")
+    (tmp_path / "empty.yaml").write_text("")
+    with pytest.raises(ConfigError, match=r"empty\.yaml: empty configuration file"):
+        check_config_file(tmp_path / "empty.yaml")
+
+
+def test_a_planning_table1_that_is_no_results_json_and_a_cuda_variant_without_a_gpu_are_refused(tmp_path, monkeypatch):
+    import ctypes
+
+    from stepedge.pipeline import preflight
+    from stepedge.pipeline.workflow import check_plan
+
+    table = tmp_path / "table1.csv"
+    table.write_text("material,channel\nCyan,R\n")
+    data = merged(tiny_data(), {"planning": {"source": "table1", "table1": str(table)}})
+    with pytest.raises(
+        ConfigError, match=r"planning\.table1: .*table1\.csv is not the results JSON of a run \(a table"
+    ):
+        check_plan(data, root=tmp_path)
+
+    def no_driver(name):
+        raise OSError(name)
+
+    monkeypatch.setattr(ctypes, "CDLL", no_driver)
+    assert preflight.cuda_problem("llvm_ad_rgb") is None
+    assert preflight.cuda_problem("cuda_ad_rgb") == "no CUDA driver (libcuda.so.1) on this machine"
+    cuda = merged(tiny_data(), {"render": {"variant": "cuda_ad_rgb"}})
+    with pytest.raises(ConfigError, match=r"render\.variant: 'cuda_ad_rgb' needs a GPU, and no CUDA driver"):
+        check_plan(cuda, root=tmp_path)
+    plan, lines = check_plan(cuda, local=False, root=tmp_path)  # a cluster's nodes may have one
+    assert any(line.startswith("expected cost from nothing") for line in lines)

@@ -5,7 +5,8 @@ another configuration's results, a dictionary from another setup, a deleted stor
 check-config`` gives the workflow's verdict and both print the run's expected cost.
 
 Each case drives the real workflow (a copy of it on the tiny dictionary of tests/conftest.py) with a dry
-run where that shows the verdict; the cases after a complete run share one run (module fixture).
+run where that shows the verdict; the cases after a complete run share one run (module fixture). All are
+``slow``; tests/test_bad_config.py calls the same checks directly in the fast tier.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ import numpy as np
 import pytest
 import yaml
 from conftest import PROFILE_MATERIALS, PROFILE_SHEET, profile_workflow, step_profile, write_profile_csv
+
+pytestmark = pytest.mark.slow  # each runs Snakemake; tests/test_bad_config.py checks the same functions fast
 
 BIN = Path(sys.executable).parent
 CONFIG = "run.yaml"
