@@ -109,18 +109,26 @@ def run_cost(plan: Plan) -> RunCost:
     )
 
 
+def _duration(hours: float) -> str:
+    """``about 3 min``, ``about 2.5 h``."""
+    if hours < 1:
+        return f"about {max(hours * 60, 1):.0f} min"
+    return f"about {hours:.2g} h" if hours < 10 else f"about {hours:,.0f} h"
+
+
 def cost_report(plan: Plan) -> tuple[str, str | None]:
     """The line saying what ``plan`` costs, and a warning when it is above ``cost.warn_core_hours``."""
     cost = run_cost(plan)
+    cores = os.cpu_count() or 1
     limit = float(plan.config.raw["cost"]["warn_core_hours"])
     line = (
         f"expected cost from nothing: {cost.jobs} jobs ({cost.render_jobs} render jobs), about "
         f"{cost.core_hours:.3g} core-hours of rendering ({plan.config.grid.size} records, "
-        f"{cost.per_set_s:.3g} core-seconds per {cost.unit} with render.integrator {plan.config.render.integrator})"
+        f"{cost.per_set_s:.3g} core-seconds per {cost.unit} with render.integrator {plan.config.render.integrator}), "
+        f"{_duration(cost.core_hours / cores)} on this machine's {cores} cores"
     )
     warning = None
     if cost.core_hours > limit:
-        cores = os.cpu_count() or 1
         warning = (
             f"the dictionary takes about {cost.core_hours:.3g} core-hours ({cost.core_hours / cores:.3g} "
             f"hours on this machine's {cores} cores), above cost.warn_core_hours {limit:g}: check grid "
