@@ -218,11 +218,13 @@ def test_the_expected_cost_is_the_measured_one_and_warns_above_the_threshold():
     cost = run_cost(paper)
     assert cost.render_jobs == 105 and cost.jobs > cost.render_jobs
     assert 0.40 < cost.core_hours < 0.52, cost
-    assert cost_report(paper)[1] is None
+    assert cost_report(paper)[1] == []
     big = merged(data, {"grid": {"t_mm": [0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0], "g": [i / 20 for i in range(18)]}})
-    line, warning = cost_report(make_plan(big))
-    assert "core-hours of rendering" in line and warning is not None and "cost.warn_core_hours 2" in warning
-    assert cost_report(make_plan(merged(big, {"cost": {"warn_core_hours": 1000}})))[1] is None
+    line, (warning,) = cost_report(make_plan(big))
+    assert "core-hours of rendering" in line and "above cost.warn_core_hours 2:" in warning
+    assert cost_report(make_plan(merged(big, {"cost": {"warn_core_hours": 1000}})))[1] == []
+    _, (many,) = cost_report(make_plan(merged(data, {"render": {"shard_size": 1}, "cost": {"warn_jobs": 500}})))
+    assert "the run has 845 jobs (836 render jobs of render.shard_size 1), above cost.warn_jobs 500" in many
 
 
 def test_another_configurations_materials_in_results_are_refused(tmp_path, monkeypatch):

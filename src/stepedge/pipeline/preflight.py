@@ -116,26 +116,34 @@ def _duration(hours: float) -> str:
     return f"about {hours:.2g} h" if hours < 10 else f"about {hours:,.0f} h"
 
 
-def cost_report(plan: Plan) -> tuple[str, str | None]:
-    """The line saying what ``plan`` costs, and a warning when it is above ``cost.warn_core_hours``."""
+def cost_report(plan: Plan) -> tuple[str, list[str]]:
+    """The line saying what ``plan`` costs, and warnings when it is above ``cost.warn_core_hours`` or
+    ``cost.warn_jobs``."""
     cost = run_cost(plan)
     cores = os.cpu_count() or 1
     limit = float(plan.config.raw["cost"]["warn_core_hours"])
+    max_jobs = int(plan.config.raw["cost"]["warn_jobs"])
     line = (
         f"expected cost from nothing: {cost.jobs} jobs ({cost.render_jobs} render jobs), about "
         f"{cost.core_hours:.3g} core-hours of rendering ({plan.config.grid.size} records, "
         f"{cost.per_set_s:.3g} core-seconds per {cost.unit} with render.integrator {plan.config.render.integrator}), "
         f"{_duration(cost.core_hours / cores)} on this machine's {cores} cores"
     )
-    warning = None
+    warnings = []
     if cost.core_hours > limit:
-        warning = (
+        warnings.append(
             f"the dictionary takes about {cost.core_hours:.3g} core-hours ({cost.core_hours / cores:.3g} "
             f"hours on this machine's {cores} cores), above cost.warn_core_hours {limit:g}: check grid "
             "and render (paths_per_set, spp) first, run it on a cluster (docs/cluster.md), or raise "
             "cost.warn_core_hours"
         )
-    return line, warning
+    if cost.jobs > max_jobs:
+        warnings.append(
+            f"the run has {cost.jobs} jobs ({cost.render_jobs} render jobs of render.shard_size "
+            f"{plan.config.render.shard_size}), above cost.warn_jobs {max_jobs}: check grid first, raise "
+            "render.shard_size (fewer, longer render jobs; the records do not change), or raise cost.warn_jobs"
+        )
+    return line, warnings
 
 
 # ------------------------------------------------------------------------------------------- inputs

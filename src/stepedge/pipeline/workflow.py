@@ -426,7 +426,7 @@ def check_plan(data: Mapping[str, Any], *, local: bool = True, root: str | Path 
     ]
     cost, too_much = cost_report(plan)
     lines.append(cost)
-    lines += [f"warning: {note}" for note in (*plan.warnings, *([too_much] if too_much else []))]
+    lines += [f"warning: {note}" for note in (*plan.warnings, *too_much)]
     return plan, lines
 
 
