@@ -91,9 +91,15 @@ def json_sha256(data: Any) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
+#: Top-level configuration keys that change no result (``cost``: the thresholds of the run's cost
+#: warnings): left out of :func:`config_digest`, so that adding them changed no result's provenance.
+NEUTRAL_KEYS = ("cost",)
+
+
 def config_digest(raw: Mapping[str, Any]) -> str:
-    """SHA-256 of a validated configuration (:attr:`stepedge.config.Config.raw`) in canonical JSON."""
-    return json_sha256(raw)
+    """SHA-256 of a validated configuration (:attr:`stepedge.config.Config.raw`) in canonical JSON, without
+    :data:`NEUTRAL_KEYS`."""
+    return json_sha256({k: v for k, v in raw.items() if k not in NEUTRAL_KEYS})
 
 
 def record_command(argv: Sequence[str]) -> str:

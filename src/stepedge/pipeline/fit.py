@@ -185,8 +185,7 @@ def result_provenance(
     return Provenance(
         software=software_versions(),
         command=workflow_command(),
-        # cost.warn_core_hours changes no result: the digest of a configuration without it is unchanged
-        config_digest=config_digest({k: v for k, v in config.raw.items() if k != "cost"}),
+        config_digest=config_digest(config.raw),
         dictionary_digest=str(attrs.get("digest")),
         dictionary_content_sha256=str(attrs.get("content_sha256")),
         inputs=input_files(files),

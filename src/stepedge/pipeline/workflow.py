@@ -38,7 +38,7 @@ from stepedge.pipeline.preflight import (
     cuda_problem,
     rebuild_missing_store,
 )
-from stepedge.provenance import content_sha256, record_command
+from stepedge.provenance import NEUTRAL_KEYS, content_sha256, record_command
 from stepedge.render.dictionary import n_shards, setup_digest
 from stepedge.render.fastpath import events_per_path
 from stepedge.render.volpath import band_groups
@@ -157,9 +157,9 @@ class Plan:
 
     @property
     def provenance_config(self) -> dict[str, Any]:
-        """The configuration the results' provenance records: all of it but ``cost`` (a warning's
-        threshold, which changes no result)."""
-        return {k: v for k, v in self.config.raw.items() if k != "cost"}
+        """The configuration the results' provenance records: all of it but the keys that change no result
+        (:data:`stepedge.provenance.NEUTRAL_KEYS`), so that changing them reruns nothing."""
+        return {k: v for k, v in self.config.raw.items() if k not in NEUTRAL_KEYS}
 
     @property
     def default_targets(self) -> list[str]:
