@@ -1,9 +1,13 @@
 """Configurations that cannot describe a real setup stop at loading, naming the key and the value: swapped
 reflector albedos, wavelengths in micrometres or shared by two bands, material names that differ only in
-case; the command line reports its version; a plan is built from the workflow's own dictionary store."""
+case; the command line reports its version; a plan is built from the workflow's own dictionary store. The
+checks tests/test_bad_runs.py drives through the workflow are called directly here too (fast tier): the
+expected cost, profiles without a usable step, the setup stamp, another configuration's results."""
 
 from __future__ import annotations
 
+import json
+import shutil
 import subprocess
 import sys
 
@@ -265,6 +269,16 @@ def test_shards_of_another_setup_get_a_new_setup_stamp_and_sound_ones_an_old_one
     assert len(notes) == 1 and "shard-00000.npz (and 2 more) was rendered for another setup" in notes[0]
     assert read_setup_stamp(stamp) == other.digest
     assert stamp.stat().st_mtime > max(p.stat().st_mtime for p in shards.iterdir())
+    # sound shards beside a store of another setup (copied in): the store alone is dated back
+    sound = make_plan(data)
+    assert check_dictionary_setup(sound, tmp_path) == []
+    store = tmp_path / "results" / "dictionary" / "dictionary.zarr"
+    store.mkdir()
+    (store / "zarr.json").write_text(json.dumps({"attributes": {"digest": "f" * 64}}))
+    (note,) = check_dictionary_setup(sound, tmp_path)
+    assert note.startswith("results/dictionary/dictionary.zarr was assembled for another setup (setup digest ffff")
+    assert store.stat().st_mtime == 0
+    shutil.rmtree(store)
     # a missing store whose readers' outputs remain: they are dated back
     fit = tmp_path / "results" / "fit" / "measurement.json"
     fit.parent.mkdir(parents=True)
