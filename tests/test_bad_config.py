@@ -335,9 +335,9 @@ def test_positions_in_micrometres_are_named_as_such():
 
 
 def test_a_sheet_with_a_bom_reads_and_a_directory_or_an_empty_config_is_named(tmp_path):
-    from stepedge.config import check_config_file
     from stepedge.formats.sheets import load_sample_sheet
     from stepedge.formats.user_profiles import read_user_profile_csv
+    from stepedge.pipeline.cli import check_workflow_config_file
 
     (tmp_path / "a.dng").write_bytes(b"")
     (tmp_path / "raws").mkdir()
@@ -351,7 +351,9 @@ def test_a_sheet_with_a_bom_reads_and_a_directory_or_an_empty_config_is_named(tm
         read_user_profile_csv(tmp_path / "raws")
     (tmp_path / "empty.yaml").write_text("")
     with pytest.raises(ConfigError, match=r"empty\.yaml: empty configuration file"):
-        check_config_file(tmp_path / "empty.yaml")
+        check_workflow_config_file(tmp_path / "empty.yaml")
+    (tmp_path / "braces.yaml").write_text("{}\n")  # an empty mapping: no keys changed, not refused
+    assert check_workflow_config_file(tmp_path / "braces.yaml") == {}
 
 
 def test_a_planning_table1_that_is_no_results_json_and_a_cuda_variant_without_a_gpu_are_refused(tmp_path, monkeypatch):

@@ -102,9 +102,7 @@ def check_config_file(path: str | Path) -> dict[str, Any]:
     if hint:
         raise ConfigError(f"{path}: not a configuration file{hint}")
     if data is None:
-        raise ConfigError(
-            f"{path}: empty configuration file (no keys): write the keys to change there, or leave the file out"
-        )
+        return {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: the top level must be a mapping of configuration keys, got a {type(data).__name__}")
     return translate_renamed_keys(data, str(path))

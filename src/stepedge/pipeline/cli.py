@@ -16,7 +16,7 @@ import os
 import sys
 from pathlib import Path
 
-__all__ = ["main"]
+__all__ = ["main", "check_workflow_config_file"]
 
 
 def _record(args: argparse.Namespace) -> int:
@@ -103,12 +103,11 @@ def _check_config(args: argparse.Namespace) -> int:
     """The workflow's verdict on ``args.config`` run in this directory (``stepedge run --configfile
     CONFIG``): the Snakefile's own checks (:func:`stepedge.pipeline.workflow.check_plan`) on the file laid
     over ``config/config.yaml`` where there is one, its expected cost and its warnings."""
-    from stepedge.config import check_config_file
     from stepedge.pipeline.workflow import check_plan
 
-    data = check_config_file(args.config)
+    data = check_workflow_config_file(args.config)
     if WORKFLOW_CONFIG.is_file() and Path(args.config).resolve() != WORKFLOW_CONFIG.resolve():
-        data = _merged(check_config_file(WORKFLOW_CONFIG), data)
+        data = _merged(check_workflow_config_file(WORKFLOW_CONFIG), data)
     plan, lines = check_plan(data)
     for line in lines:
         print(f"stepedge: {line}", file=sys.stderr)
@@ -138,16 +137,30 @@ def configfile_arguments(argv: list[str]) -> list[str]:
     return out
 
 
+def check_workflow_config_file(path: str | Path) -> dict:
+    """A configuration file given to the workflow, read strictly (:func:`stepedge.config.check_config_file`)
+    and refused when it holds no keys at all: Snakemake stops at an empty one with a WorkflowError that
+    names no file. Returns its mapping."""
+    from stepedge.config import ConfigError, check_config_file, load_yaml_file
+
+    data = check_config_file(path)
+    if not data and load_yaml_file(path, "configuration file") is None:
+        raise ConfigError(
+            f"{path}: empty configuration file (no keys): write the keys to change there, or leave the file out"
+        )
+    return data
+
+
 def _run(argv: list[str]) -> int:
     """Check every configuration file named on the command line, then hand over to Snakemake (which
     would end in a traceback for a missing file, and takes a target after ``--configfile`` as one)."""
-    from stepedge.config import ConfigError, check_config_file
+    from stepedge.config import ConfigError
     from stepedge.provenance import record_command
 
     if "--configfile" in argv[-1:] or "--configfiles" in argv[-1:]:
         raise ConfigError(f"{argv[-1]}: needs a configuration file")
     for path in configfile_arguments(argv):
-        check_config_file(path)
+        check_workflow_config_file(path)
     snakemake = Path(sys.executable).with_name("snakemake")
     if not snakemake.is_file():
         raise ConfigError(f"{snakemake}: Snakemake is not installed beside this Python (the 'workflow' extra)")

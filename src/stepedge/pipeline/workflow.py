@@ -22,7 +22,6 @@ from stepedge.config import (
     ConfigError,
     band_names,
     check_band_usage,
-    check_config_file,
     load_config,
     uses_calibration,
 )
@@ -366,10 +365,12 @@ def check_config_files(default: str | Path | None, given: Sequence[str | Path] =
     """The workflow's configuration files read strictly (:func:`stepedge.config.check_config_file`):
     ``default`` (the Snakefile's ``configfile:``; it may be absent when ``given`` names others) and the
     files ``given`` with ``--configfile``. Raises ConfigError naming the file and line."""
+    from stepedge.pipeline.cli import check_workflow_config_file
+
     if default is not None and (Path(default).exists() or not given):
-        check_config_file(default)
+        check_workflow_config_file(default)
     for path in given:
-        check_config_file(path)
+        check_workflow_config_file(path)
 
 
 def check_config_files_or_exit(default: str | Path | None, given: Sequence[str | Path] = ()) -> None:
