@@ -228,7 +228,7 @@ def test_the_expected_cost_is_the_measured_one_and_warns_above_the_threshold():
     assert "core-hours of rendering" in line and "above cost.warn_core_hours 2:" in warning
     assert cost_report(make_plan(merged(big, {"cost": {"warn_core_hours": 1000}})))[1] == []
     _, (many,) = cost_report(make_plan(merged(data, {"render": {"shard_size": 1}, "cost": {"warn_jobs": 500}})))
-    assert "the run has 845 jobs (836 render jobs of render.shard_size 1), above cost.warn_jobs 500" in many
+    assert "the run has 844 jobs (836 render jobs of render.shard_size 1), above cost.warn_jobs 500" in many
 
 
 def test_another_configurations_materials_in_results_are_refused(tmp_path, monkeypatch):
@@ -261,9 +261,10 @@ def test_shards_of_another_setup_get_a_new_setup_stamp_and_sound_ones_an_old_one
     shards = tmp_path / "results" / "dictionary" / "shards"
     shards.mkdir(parents=True)
     render_all_shards(load_config(data), shards)
-    assert check_dictionary_setup(plan, tmp_path) == []  # sound shards, no stamp: one dated back
+    assert check_dictionary_setup(plan, tmp_path) == []  # sound shards, no stamp: one as old as they
     stamp = tmp_path / SETUP_STAMP
-    assert read_setup_stamp(stamp) == plan.digest and stamp.stat().st_mtime == 0
+    oldest = min(p.stat().st_mtime_ns for p in shards.iterdir())
+    assert read_setup_stamp(stamp) == plan.digest and stamp.stat().st_mtime_ns == oldest
     other = make_plan(tiny_data(seed=8))
     notes = check_dictionary_setup(other, tmp_path)  # the shards are seed 7's
     assert len(notes) == 1 and "shard-00000.npz (and 2 more) was rendered for another setup" in notes[0]

@@ -2,28 +2,9 @@
 # assembled into one chunked Zarr v3 store, and a Fig. 7-style overview.
 
 
-# The setup stamp records the setup digest the shards are rendered for: the scheduling process removes
-# it when a shard or the store records another one (stepedge.pipeline.preflight.check_dictionary_setup),
-# and every shard is rendered again.
-rule setup_stamp:
-    output:
-        stamp="results/dictionary/setup.json",
-    log:
-        "results/logs/setup_stamp.log",
-    localrule: True
-    conda:
-        "../../envs/stepedge.yaml"
-    threads: 1
-    resources:
-        mem_mb=500,
-        runtime=5,
-    params:
-        digest=PLAN.digest,
-        version=code_version("stepedge.pipeline.setup_stamp"),
-    script:
-        "../../scripts/setup_stamp.py"
-
-
+# results/dictionary/setup.json, the setup digest the shards are rendered for, is written by the
+# scheduling process (stepedge.pipeline.preflight.check_dictionary_setup): anew, newer than every shard,
+# when a shard records another setup, so that every shard is rendered again.
 rule render_shard:
     input:
         calibration=PLAN.dictionary_calibration,

@@ -94,7 +94,7 @@ def run_cost(plan: Plan) -> RunCost:
     materials = len(plan.materials)
     jobs = (
         len(plan.shard_paths)
-        + 3  # setup stamp, assembly, the dictionary's figure
+        + 2  # assembly, the dictionary's figure
         + (1 if plan.calibration_files else 0)
         + (3 * materials + 2 if materials else 0)  # profiles, fit, render-back each; global fit, tables
         + len(config.robustness.t_mm)
@@ -262,11 +262,12 @@ def _expected_digest(plan: Plan, root: Path) -> str | None:
 
 def check_dictionary_setup(plan: Plan, root: str | Path = ".") -> list[str]:
     """Have a dictionary rendered for another setup (shards or store recording another setup digest, e.g.
-    another seed or gel, or copied from elsewhere) rendered again: the setup stamp (:data:`SETUP_STAMP`,
-    an input of every render job) is written anew, newer than every shard, so that every shard, the
-    store and what uses them are redone (a store alone from another setup is dated back and assembled
-    again). A stamp that is missing while the shards are sound is written, dated
-    back, so that nothing reruns. Nothing else is touched (a dry run sees the same). Returns messages."""
+    another seed or gel, or copied from elsewhere) rendered again. The setup stamp (:data:`SETUP_STAMP`) is
+    an input of every render job that no rule makes: this process writes it. For shards of another setup
+    it is written anew, newer than every shard, so that every shard, the store and what uses them are
+    redone; a store alone of another setup is dated back and assembled again. A stamp that is missing
+    (a new workflow, or one from before the stamp), or of another setup while the shards are this one's,
+    is written as old as the oldest shard, so that nothing reruns. Returns the messages to print."""
     root = Path(root)
     stamp = root / SETUP_STAMP
     expected = _expected_digest(plan, root)
@@ -292,14 +293,13 @@ def check_dictionary_setup(plan: Plan, root: str | Path = ".") -> list[str]:
             f"configuration's {str(expected)[:12]}): the dictionary is rendered again, and everything made "
             "from it redone"
         ]
-    if stamp.exists() and stamped == plan.digest:
+    if stamped == plan.digest:
         return []
-    if stamp.exists() and expected is None:
-        write_setup_stamp(stamp, plan.digest)  # made for another setup, the shards not judged yet: render again
-        return []
-    if present:  # the shards are this setup's (or there are none yet): no rerun for the stamp itself
-        write_setup_stamp(stamp, plan.digest)
-        os.utime(stamp, (0, 0))
+    redo = stamp.exists() and expected is None  # of another setup, and the shards cannot be judged yet
+    write_setup_stamp(stamp, plan.digest)
+    if present and not redo:  # the shards are this setup's: the stamp reruns nothing
+        oldest = min(p.stat().st_mtime_ns for p in present)
+        os.utime(stamp, ns=(oldest, oldest))
     return []
 
 
