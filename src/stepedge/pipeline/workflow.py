@@ -362,7 +362,7 @@ def code_version(module: str) -> str:
 
 
 def check_config_files(default: str | Path | None, given: Sequence[str | Path] = ()) -> None:
-    """The workflow's configuration files read strictly (:func:`stepedge.config.check_config_file`):
+    """The workflow's configuration files read strictly (:func:`stepedge.pipeline.cli.check_workflow_config_file`):
     ``default`` (the Snakefile's ``configfile:``; it may be absent when ``given`` names others) and the
     files ``given`` with ``--configfile``. Raises ConfigError naming the file and line."""
     from stepedge.pipeline.cli import check_workflow_config_file
