@@ -22,10 +22,14 @@ rule reflector_response:
         "../../scripts/reflector_response.py"
 
 
+# results/dictionary/setup.json, the setup digest the shards are rendered for, is written by the
+# scheduling process (stepedge.pipeline.preflight.check_dictionary_setup): anew, newer than every shard,
+# when a shard records another setup, so that every shard is rendered again.
 rule render_shard:
     input:
         calibration=PLAN.dictionary_calibration,
         reflector=PLAN.dictionary_reflector,
+        setup="results/dictionary/setup.json",
     output:
         shard="results/dictionary/shards/shard-{shard}.npz",
     log:

@@ -22,7 +22,6 @@ from stepedge.config import (
     ConfigError,
     band_names,
     check_band_usage,
-    check_config_file,
     load_config,
     uses_calibration,
 )
@@ -30,7 +29,16 @@ from stepedge.formats.reflector_response import read_reflector_response
 from stepedge.formats.sheets import load_calibration_sheet, load_profile_sheet, load_sample_sheet
 from stepedge.formats.store import store_problem
 from stepedge.io import import_closure, source_hash
-from stepedge.provenance import content_sha256, record_command
+from stepedge.pipeline.preflight import (
+    check_dictionary_setup,
+    check_planning_table1,
+    check_profiles_show_a_step,
+    check_results_belong,
+    cost_report,
+    cuda_problem,
+    rebuild_missing_store,
+)
+from stepedge.provenance import NEUTRAL_KEYS, content_sha256, record_command
 from stepedge.render.bare_print import (
     InAirResponse,
     in_air_response,
@@ -51,6 +59,7 @@ __all__ = [
     "cached_reflector_response",
     "Plan",
     "make_plan",
+    "check_plan",
     "plan_or_exit",
     "check_config_files",
     "check_config_files_or_exit",
@@ -176,6 +185,12 @@ class Plan:
             else:
                 out[key] = raw[key]
         return out
+
+    @property
+    def provenance_config(self) -> dict[str, Any]:
+        """The configuration the results' provenance records: all of it but the keys that change no result
+        (:data:`stepedge.provenance.NEUTRAL_KEYS`), so that changing them reruns nothing."""
+        return {k: v for k, v in self.config.raw.items() if k not in NEUTRAL_KEYS}
 
     @property
     def default_targets(self) -> list[str]:
@@ -328,6 +343,7 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
     check_band_usage(config)
     if needs_reflector_response(config) and config.albedo_source == "config":
         config = resolve_reflector(config, cached_reflector_response(config))
+    check_planning_table1(config)
     shards = tuple(f"results/dictionary/shards/shard-{i:05d}.npz" for i in range(n_shards(config)))
     r = config.render
     if r.integrator == "fast":
@@ -369,6 +385,7 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
                 channels=band_names(config.bands),
             )
             notes += [w for p in profiles for w in p.warnings]
+            notes += check_profiles_show_a_step(samples.path, samples.rows, profiles)
         else:
             samples = load_sample_sheet(
                 config.samples_path, config.materials, thicknesses_mm=config.grid.t_mm, bands=band_names(config.bands)
@@ -402,13 +419,15 @@ def code_version(module: str) -> str:
 
 
 def check_config_files(default: str | Path | None, given: Sequence[str | Path] = ()) -> None:
-    """The workflow's configuration files read strictly (:func:`stepedge.config.check_config_file`):
+    """The workflow's configuration files read strictly (:func:`stepedge.pipeline.cli.check_workflow_config_file`):
     ``default`` (the Snakefile's ``configfile:``; it may be absent when ``given`` names others) and the
     files ``given`` with ``--configfile``. Raises ConfigError naming the file and line."""
+    from stepedge.pipeline.cli import check_workflow_config_file
+
     if default is not None and (Path(default).exists() or not given):
-        check_config_file(default)
+        check_workflow_config_file(default)
     for path in given:
-        check_config_file(path)
+        check_workflow_config_file(path)
 
 
 def check_config_files_or_exit(default: str | Path | None, given: Sequence[str | Path] = ()) -> None:
@@ -436,25 +455,63 @@ def mark_store_for_rebuild(store: str | Path = STORE) -> str | None:
     return problem
 
 
-def plan_or_exit(data: Mapping[str, Any], *, main: bool = True) -> Plan:
-    """:func:`make_plan`, or stop the workflow before any job with the configuration error. ``main``: this
-    is the Snakemake process that schedules the jobs (not a job re-reading the workflow on a cluster node),
-    which checks the dictionary store and has a failed one rebuilt (:func:`mark_store_for_rebuild`)."""
+def check_plan(data: Mapping[str, Any], *, local: bool = True, root: str | Path = ".") -> tuple[Plan, list[str]]:
+    """The workflow's verdict on a configuration, before any job: :func:`make_plan`, the machine (a CUDA
+    variant where ``local`` jobs find no GPU) and what ``root``'s ``results/`` holds (another
+    configuration's materials). Returns the plan and the lines to print (its summary, its expected cost
+    and its warnings, prefixed ``warning: ``). ``stepedge check-config`` calls it as the Snakefile does.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, row, key or value and what to do.
+    """
     try:
         plan = make_plan(data)
-    except (ConfigError, ValueError, FileNotFoundError) as exc:  # ReflectorAlbedoError included
+    except (ValueError, FileNotFoundError) as exc:
+        raise ConfigError(str(exc)) from None
+    problem = cuda_problem(plan.config.render.variant) if local else None
+    if problem is not None:
+        raise ConfigError(
+            f"render.variant: {plan.config.render.variant!r} needs a GPU, and {problem}: use llvm_ad_rgb (the "
+            "CPU), or run where a GPU is visible"
+        )
+    check_results_belong(plan, root)
+    g = plan.config.grid
+    lines = [
+        f"dictionary of {g.size} records (t {len(g.t_mm)} x g {len(g.g)} x mu {len(g.mu_per_mm)} "
+        f"x alpha {len(g.alpha)}) in {len(plan.shard_paths)} shards, setup digest {plan.digest[:12]}"
+    ]
+    cost, too_much = cost_report(plan)
+    lines.append(cost)
+    lines += [f"warning: {note}" for note in (*plan.warnings, *too_much)]
+    return plan, lines
+
+
+def plan_or_exit(data: Mapping[str, Any], *, main: bool = True, local: bool = True) -> Plan:
+    """:func:`check_plan`, or stop the workflow before any job with the configuration error. ``main``: this
+    is the Snakemake process that schedules the jobs (not a job re-reading the workflow on a cluster node),
+    which checks the dictionary store and has a failed one rebuilt (:func:`mark_store_for_rebuild`), one
+    rendered for another setup rendered again and a missing one assembled again
+    (:mod:`stepedge.pipeline.preflight`). ``local``: the jobs run on this machine."""
+    try:
+        plan, lines = check_plan(data, local=local and main)
+    except ConfigError as exc:
         print(f"stepedge: configuration error: {exc}", file=sys.stderr)
         raise SystemExit(1) from None
-    g = plan.config.grid
-    print(
-        f"stepedge: dictionary of {g.size} records (t {len(g.t_mm)} x g {len(g.g)} x mu {len(g.mu_per_mm)} "
-        f"x alpha {len(g.alpha)}) in {len(plan.shard_paths)} shards, setup digest {plan.digest[:12]}",
-        file=sys.stderr,
-    )
-    for note in plan.warnings:
-        print(f"stepedge: warning: {note}", file=sys.stderr)
+    for line in lines:
+        print(f"stepedge: {line}", file=sys.stderr)
     if main:
         record_command(sys.argv)  # for the results' provenance; the jobs inherit it
+        for note in check_dictionary_setup(plan):
+            print(f"stepedge: {note}", file=sys.stderr)
+        dated = rebuild_missing_store()
+        if dated:
+            print(
+                f"stepedge: {STORE} is missing while results made from it remain ({', '.join(dated)}): it is "
+                "assembled again, and they are redone",
+                file=sys.stderr,
+            )
         problem = mark_store_for_rebuild(STORE)
         if problem is not None:
             print(f"stepedge: {problem.splitlines()[0]}", file=sys.stderr)
