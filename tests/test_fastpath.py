@@ -121,7 +121,9 @@ GLOSSY = {"reflector": {"roughness": 0.15, "coating_thickness_mm": 0.01}, "sampl
 #: that both count depth the same way
 MAX_DEPTH = 256
 VOLPATH_SPP = 1024  # x 200 pixels = 204,800 volpath paths per record
-VOLPATH_SPP_GLOSSY = 4096  # the glossy records alone must resolve a 1 % bias too
+#: the glossy records alone must resolve a 1 % bias too (4096 did with single-scattering interfaces; the
+#: energy-conserving ones keep the trapped light, whose long paths are noisier: pooled sigma 0.0017)
+VOLPATH_SPP_GLOSSY = 6144
 FAST_PATHS = 1 << 18  # per path set, in 32 passes
 FAST_PASSES = 32
 BIN = 10  # the 200 pixels are compared in 20 groups of 10
