@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import contextlib
+import functools
 import hashlib
 import os
 import shutil
@@ -79,27 +80,42 @@ def _executed_nodes(tree: ast.AST) -> Iterator[ast.AST]:
         todo.extend(ast.iter_child_nodes(node))
 
 
+@functools.cache
+def _import_statements(source: bytes) -> tuple[tuple[int, str | None, tuple[str, ...]], ...]:
+    """``(level, module, names)`` of every import statement of a module's source that runs (not those
+    under ``if TYPE_CHECKING:``): ``level`` -1 for ``import a, b`` (``names`` the modules), else that of
+    ``from <module> import <names>``. A pure function of the source, parsed once per process: a
+    workflow computes the import closures of a dozen rules' modules, which share most of their modules."""
+    out = []
+    for node in _executed_nodes(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            out.append((-1, None, tuple(a.name for a in node.names)))
+        elif isinstance(node, ast.ImportFrom):
+            out.append((node.level, node.module, tuple(a.name for a in node.names)))
+    return tuple(out)
+
+
 def _imports(name: str, source: bytes) -> set[str]:
     """The ``stepedge`` modules a module imports anywhere in its body that runs (function-local imports
     too; not those under ``if TYPE_CHECKING:``, which only annotate)."""
     is_pkg = _module_file(name) is not None and _module_file(name).name == "__init__.py"
     package = name if is_pkg else name.rpartition(".")[0]
     out: set[str] = set()
-    for node in _executed_nodes(ast.parse(source)):
-        if isinstance(node, ast.Import):
-            out |= {a.name[len("stepedge.") :] for a in node.names if a.name.startswith("stepedge.")}
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                up = package.split(".") if package else []
-                up = up[: len(up) - (node.level - 1)] if node.level > 1 else up
-                mod = ".".join(up + ([node.module] if node.module else []))
-            elif node.module == "stepedge" or (node.module or "").startswith("stepedge."):
-                mod = node.module[len("stepedge.") :] if node.module != "stepedge" else ""
-            else:
-                continue
-            for a in node.names:  # "from stepedge import fit" names a module; "from stepedge.fit.search import x" not
-                sub = f"{mod}.{a.name}" if mod else a.name
-                out.add(sub if _module_file(sub) is not None else mod)
+    for level, module, names in _import_statements(source):
+        if level < 0:
+            out |= {n[len("stepedge.") :] for n in names if n.startswith("stepedge.")}
+            continue
+        if level:
+            up = package.split(".") if package else []
+            up = up[: len(up) - (level - 1)] if level > 1 else up
+            mod = ".".join(up + ([module] if module else []))
+        elif module == "stepedge" or (module or "").startswith("stepedge."):
+            mod = module[len("stepedge.") :] if module != "stepedge" else ""
+        else:
+            continue
+        for n in names:  # "from stepedge import fit" names a module; "from stepedge.fit.search import x" not
+            sub = f"{mod}.{n}" if mod else n
+            out.add(sub if _module_file(sub) is not None else mod)
     out.discard("")
     return {m for m in out if _module_file(m) is not None}
 
