@@ -68,8 +68,13 @@ def _is_type_checking(node: ast.AST) -> bool:
     )
 
 
-def _executed_nodes(tree: ast.AST) -> Iterator[ast.AST]:
-    """Every node of a module except those under ``if TYPE_CHECKING:``."""
+#: What holds statements (an import is one): statements themselves, ``except`` clauses and ``case``
+#: blocks. An expression holds none (a lambda's body is an expression).
+_HOLDS_STATEMENTS = (ast.stmt, ast.excepthandler, ast.match_case)
+
+
+def _executed_statements(tree: ast.AST) -> Iterator[ast.AST]:
+    """Every statement of a module except those under ``if TYPE_CHECKING:``."""
     todo = [tree]
     while todo:
         node = todo.pop()
@@ -77,7 +82,7 @@ def _executed_nodes(tree: ast.AST) -> Iterator[ast.AST]:
         if _is_type_checking(node):
             todo.extend(node.orelse)
             continue
-        todo.extend(ast.iter_child_nodes(node))
+        todo.extend(n for n in ast.iter_child_nodes(node) if isinstance(n, _HOLDS_STATEMENTS))
 
 
 @functools.cache
@@ -87,7 +92,7 @@ def _import_statements(source: bytes) -> tuple[tuple[int, str | None, tuple[str,
     ``from <module> import <names>``. A pure function of the source, parsed once per process: a
     workflow computes the import closures of a dozen rules' modules, which share most of their modules."""
     out = []
-    for node in _executed_nodes(ast.parse(source)):
+    for node in _executed_statements(ast.parse(source)):
         if isinstance(node, ast.Import):
             out.append((-1, None, tuple(a.name for a in node.names)))
         elif isinstance(node, ast.ImportFrom):
@@ -95,10 +100,11 @@ def _import_statements(source: bytes) -> tuple[tuple[int, str | None, tuple[str,
     return tuple(out)
 
 
-def _imports(name: str, source: bytes) -> set[str]:
+def _imports(name: str, source: bytes, module_file=_module_file) -> set[str]:
     """The ``stepedge`` modules a module imports anywhere in its body that runs (function-local imports
-    too; not those under ``if TYPE_CHECKING:``, which only annotate)."""
-    is_pkg = _module_file(name) is not None and _module_file(name).name == "__init__.py"
+    too; not those under ``if TYPE_CHECKING:``, which only annotate); ``module_file`` finds a module's
+    source (:func:`_module_file`)."""
+    is_pkg = module_file(name) is not None and module_file(name).name == "__init__.py"
     package = name if is_pkg else name.rpartition(".")[0]
     out: set[str] = set()
     for level, module, names in _import_statements(source):
@@ -115,29 +121,31 @@ def _imports(name: str, source: bytes) -> set[str]:
             continue
         for n in names:  # "from stepedge import fit" names a module; "from stepedge.fit.search import x" not
             sub = f"{mod}.{n}" if mod else n
-            out.add(sub if _module_file(sub) is not None else mod)
+            out.add(sub if module_file(sub) is not None else mod)
     out.discard("")
-    return {m for m in out if _module_file(m) is not None}
+    return {m for m in out if module_file(m) is not None}
 
 
 def import_closure(*modules: str) -> tuple[str, ...]:
     """The named ``stepedge`` modules and every ``stepedge`` module they import, directly or not
     (dotted names below the package, sorted)."""
+    module_file = functools.cache(_module_file)  # for this closure: its modules are looked up many times
     seen: set[str] = set()
     todo = [m[len("stepedge.") :] if m.startswith("stepedge.") else m for m in modules]
     while todo:
         name = todo.pop()
         if name in seen:
             continue
-        src = module_source(name)
-        if src is None:
+        res = module_file(name)
+        if res is None:
             raise ValueError(f"stepedge.{name}: no such module")
+        src = res.read_bytes()
         seen.add(name)
         # a module's package runs its __init__ on import
         parent = name.rpartition(".")[0]
         if parent:
             todo.append(parent)
-        todo.extend(_imports(name, src) - seen)
+        todo.extend(_imports(name, src, module_file) - seen)
     return tuple(sorted(seen))
 
 
