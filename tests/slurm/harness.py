@@ -64,7 +64,8 @@ def ok(res: subprocess.CompletedProcess) -> str:
 
 
 def planned(workdir: Path, env: Mapping[str, str] | None = None, *extra: str) -> dict[str, list[str]]:
-    """Dry run: {rule: [outputs of each planned job]}, checked against ``snakemake -n --quiet rules``."""
+    """Dry run: {rule: [outputs of each planned job]}, checked against the job table (``Job stats``)
+    that the same dry run prints; a plan of no jobs must say that there is nothing to be done."""
     out = ok(snakemake(workdir, "-n", "--configfile", CONFIG, *extra, timeout=300, env=env))
     jobs: dict[str, list[str]] = {}
     rule = None
@@ -76,16 +77,34 @@ def planned(workdir: Path, env: Mapping[str, str] | None = None, *extra: str) ->
         elif rule and line.strip().startswith("output:"):
             jobs[rule].append(line.split(":", 1)[1].strip())
             rule = None
-    counts = ok(snakemake(workdir, "-n", "--quiet", "rules", "--configfile", CONFIG, *extra, timeout=300, env=env))
-    table = {
-        p[0]: int(p[1])
-        for p in (line.split() for line in counts.splitlines())
-        if len(p) == 2 and p[1].isdigit() and p[0] != "total"
-    }
+    tables = job_tables(out)
+    assert tables or "Nothing to be done" in out, (
+        f"a dry run with neither a job table nor nothing to do:\n{out[-3000:]}"
+    )
+    assert all(t == tables[0] for t in tables), f"the dry run prints different job tables: {tables}"
+    table = tables[0] if tables else {}
     assert {r: len(v) for r, v in jobs.items() if v} == {r: n for r, n in table.items() if r != "all"}, (
         f"dry run and job table disagree: {jobs} vs {table}\n{out[-3000:]}"
     )
     return jobs
+
+
+def job_tables(out: str) -> list[dict[str, int]]:
+    """Every ``Job stats:`` table in Snakemake's output, as {rule: count} (the total left out)."""
+    tables = []
+    lines = out.splitlines()
+    for i, line in enumerate(lines):
+        if line.strip() != "Job stats:":
+            continue
+        table: dict[str, int] = {}
+        for row in lines[i + 1 :]:
+            p = row.split()
+            if not p or p[0] == "total":
+                break
+            if len(p) == 2 and p[1].isdigit():
+                table[p[0]] = int(p[1])
+        tables.append(table)
+    return tables
 
 
 def store_bytes(workdir: Path) -> dict[str, bytes]:
