@@ -1,7 +1,8 @@
 """Faults of a local workflow run: killed jobs, corrupt shards, interrupted assembly.
 
-Each test runs the tiny 8-record workflow (tests/conftest.py) in a copy of the workflow and compares
-the final store bytes with those of one uninterrupted ``--cores 2`` run of the same config.
+Each test runs the tiny 8-record workflow (tests/conftest.py) in a copy of one complete run of it
+(``--cores 2``, made once), with the outputs the fault concerns removed or damaged, and compares the
+final store bytes with those of one uninterrupted ``--cores 2`` run of the same config.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from slurm.harness import (
     assert_same_store,
     complete_run,
     copy_run,
-    copy_workflow,
     kill_group,
     ok,
     open_files,
@@ -47,6 +47,31 @@ def reference(tmp_path_factory) -> dict[str, bytes]:
 def complete(tmp_path_factory) -> Path:
     """The tiny workflow run once to its default targets (``--cores 2``): tests damage copies of it."""
     return complete_run(tmp_path_factory.mktemp("complete"), tiny_data())
+
+
+#: The dictionary's outputs and logs (its shards, store and figure): removed from a copy of the complete
+#: run, they are made again as in a first run; the robustness study, which does not depend on them,
+#: stays done.
+DICTIONARY = (
+    Path("results/dictionary"),
+    Path("results/logs/render_shard"),
+    Path("results/logs/assemble_dictionary.log"),
+    Path("results/logs/plot_dictionary.log"),
+)
+#: The same, the shards and their logs kept.
+ASSEMBLY = (STORE, Path("results/dictionary/fig7_dictionary.png")) + DICTIONARY[2:]
+
+
+def _without(work: Path, *paths: Path) -> Path:
+    """``work`` with ``paths`` (files or folders) removed; each must be there."""
+    for p in paths:
+        target = work / p
+        assert target.exists(), f"the complete run has no {p}"
+        if target.is_dir():
+            shutil.rmtree(target)
+        else:
+            target.unlink()
+    return work
 
 
 def _start(work: Path, *args: str) -> subprocess.Popen:
@@ -99,8 +124,8 @@ def _rerun_after_kill(work: Path) -> str:
     return ok(snakemake(work, "--cores", "2", "--configfile", CONFIG))
 
 
-def test_killed_render_job_rerun_renders_only_missing_shards(tmp_path, reference):
-    work = copy_workflow(tmp_path / "work", tiny_data())
+def test_killed_render_job_rerun_renders_only_missing_shards(tmp_path, reference, complete):
+    work = _without(copy_run(complete, tmp_path / "work"), *DICTIONARY)  # the dictionary from scratch
     shards = all_shards(work)
     assert len(shards) >= 2, f"the kill test needs at least two shards, the tiny config has {shards}"
     proc = _start(work, "--cores", "1", "--configfile", CONFIG)
@@ -158,9 +183,8 @@ def test_corrupt_shard_is_detected_and_rerendered_never_assembled(tmp_path, refe
     assert_same_store(store_bytes(work), reference)
 
 
-def test_killed_assembly_leaves_no_store_the_fit_accepts(tmp_path, reference):
-    work = copy_workflow(tmp_path / "work", tiny_data())
-    ok(snakemake(work, *all_shards(work), "--cores", "2", "--configfile", CONFIG))  # shards only
+def test_killed_assembly_leaves_no_store_the_fit_accepts(tmp_path, reference, complete):
+    work = _without(copy_run(complete, tmp_path / "work"), *ASSEMBLY)  # the dictionary's shards only
     proc = _start(work, "--cores", "1", "--configfile", CONFIG)
     _kill_when(work, proc, "assemble_dictionary")
     store = work / STORE
