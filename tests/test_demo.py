@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from conftest import copy_workflow
+from slurm.harness import copy_run
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEMAKE = str(Path(sys.executable).with_name("snakemake"))
@@ -153,11 +154,17 @@ def _grid_steps(values: list[float], a: float, b: float) -> int:
     return abs(int(np.argmin(np.abs(np.array(values) - a))) - int(np.argmin(np.abs(np.array(values) - b))))
 
 
+#: What the demo run makes: Table 1 and the sample plan, in one invocation as ``scripts/run-demo.sh``
+#: makes them before its report.
+DEMO_TARGETS = ("results/table1.csv", "results/planning/plan.md")
+
+
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
+    """The demo run (:data:`DEMO_TARGETS`); a test that changes its inputs changes a copy of it."""
     work = copy_workflow(tmp_path_factory.mktemp("demo"), extra=("resources",))
     res = subprocess.run(
-        [SNAKEMAKE, "--cores", "2", "results/table1.csv"], cwd=work, capture_output=True, text=True, timeout=1800
+        [SNAKEMAKE, "--cores", "2", *DEMO_TARGETS], cwd=work, capture_output=True, text=True, timeout=1800
     )
     assert res.returncode == 0, res.stdout[-5000:] + res.stderr[-5000:]
     return work
@@ -247,9 +254,10 @@ def test_the_line_spread_is_the_one_between_truth_and_profiles(demo_run):
 
 
 @pytest.mark.slow
-def test_rerunning_one_material_reextracts_only_it(demo_run):
+def test_rerunning_one_material_reextracts_only_it(demo_run, tmp_path):
+    work = copy_run(demo_run, tmp_path / "demo")
     # a new photograph of one PureWhite sample (Snakemake compares contents, so a touch is not enough)
-    captures = demo_run / "resources" / "demo" / "captures"
+    captures = work / "resources" / "demo" / "captures"
     shutil.copyfile(captures / "PureWhite_t0.5mm_2.dng", captures / "PureWhite_t0.5mm_1.dng")
     res = subprocess.run(
         [
@@ -260,7 +268,7 @@ def test_rerunning_one_material_reextracts_only_it(demo_run):
             "--quiet",
             "rules",
         ],
-        cwd=demo_run,
+        cwd=work,
         capture_output=True,
         text=True,
         timeout=300,
@@ -278,11 +286,10 @@ def test_rerunning_one_material_reextracts_only_it(demo_run):
 @pytest.fixture(scope="module")
 def demo_report(demo_run):
     """The demo's ``snakemake --report``: results/report.html, of Table 1 and the sample plan (built
-    first, as ``scripts/run-demo.sh`` does)."""
-    targets = ["results/table1.csv", "results/planning/plan.md"]
-    for args in ([SNAKEMAKE, "--cores", "2", *targets], [SNAKEMAKE, *targets, "--report", "results/report.html"]):
-        res = subprocess.run(args, cwd=demo_run, capture_output=True, text=True, timeout=900)
-        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    first, by :func:`demo_run`, as ``scripts/run-demo.sh`` does)."""
+    args = [SNAKEMAKE, *DEMO_TARGETS, "--report", "results/report.html"]
+    res = subprocess.run(args, cwd=demo_run, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     return demo_run / "results" / "report.html"
 
 
