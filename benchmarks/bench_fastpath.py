@@ -329,8 +329,16 @@ def main() -> None:
         default=list(SECTIONS),
         help="what to run (the dictionary's cost takes the efficiency table's paths per set, or the paper's)",
     )
+    ap.add_argument(
+        "--interfaces",
+        choices=("multiple_scattering", "single_scattering"),
+        default=None,
+        help="setup.interfaces for sections 1-3 (default: config/paper.yaml's, the energy-conserving ones)",
+    )
     args = ap.parse_args()
     data = _paper_config(args.threads)
+    if args.interfaces is not None:
+        data["setup"]["interfaces"] = args.interfaces
     n_set = efficiency(args, data) if "efficiency" in args.sections else float(data["render"]["paths_per_set"])
     if "events" in args.sections:
         cost_per_event(args)

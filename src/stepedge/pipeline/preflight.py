@@ -52,10 +52,13 @@ STORE_CONSUMERS = (
 #: Measured costs on this project's machine (docs/speed.md; the render jobs' runtime resources are
 #: sized with wider margins in stepedge.pipeline.workflow): the fast renderer's path events
 #: (:func:`stepedge.render.fastpath.events_per_path`) per CPU-second, from config/paper.yaml's 836 path
-#: sets of 360,448 paths in 0.43 CPU-hours; a render job's start on an empty kernel cache (CPU seconds);
-#: stock volpath's paths per second and thread (README, "Speed").
-FAST_EVENTS_PER_CPU_SECOND = 1.49e7
-JOB_START_SECONDS = 1.2
+#: sets of 360,448 paths in 0.45 CPU-hours with single-scattering interfaces; the factor the
+#: energy-conserving rough interfaces add (0.56 CPU-hours side by side, `bench_fastpath.py --sections
+#: dictionary`); a render job's start on an empty kernel cache (CPU seconds); stock volpath's paths per
+#: second and thread (README, "Speed").
+FAST_EVENTS_PER_CPU_SECOND = 1.42e7
+ROUGH_WALK_FACTOR = 1.24
+JOB_START_SECONDS = 2.0
 VOLPATH_PATHS_PER_SECOND = 54_494.0
 
 
@@ -80,10 +83,17 @@ def run_cost(plan: Plan) -> RunCost:
     config = plan.config
     g, r = config.grid, config.render
     if r.integrator == "fast":  # one path set per (t, g, mu) serves the whole alpha axis
-        seconds = len(g.g) * sum(
-            r.paths_per_set * events_per_path(mu * t, r.max_depth) / FAST_EVENTS_PER_CPU_SECOND
-            for t in g.t_mm
-            for mu in g.mu_per_mm
+        walk = config.setup.interfaces == "multiple_scattering" and (
+            config.setup.reflector.roughness > 0 or config.setup.sample.roughness > 0
+        )
+        seconds = (
+            (ROUGH_WALK_FACTOR if walk else 1.0)
+            * len(g.g)
+            * sum(
+                r.paths_per_set * events_per_path(mu * t, r.max_depth) / FAST_EVENTS_PER_CPU_SECOND
+                for t in g.t_mm
+                for mu in g.mu_per_mm
+            )
         )
         units, unit = len(g.t_mm) * len(g.g) * len(g.mu_per_mm), "path set"
     else:
