@@ -93,7 +93,9 @@ def _array_shards(out: str) -> list[str]:
     from the jobs Snakemake printed and the array's Snakemake IDs."""
     outputs = {
         int(m.group(2)): m.group(1)
-        for m in re.finditer(r"rule render_shard:\n    output: (\S+)\n(?:    .*\n)*?    jobid: (\d+)\n", out)
+        for m in re.finditer(
+            r"rule render_shard:\n(?:    input: .*\n)?    output: (\S+)\n(?:    .*\n)*?    jobid: (\d+)\n", out
+        )
     }
     ids = re.search(r"Submitted array job with Snakemake IDs ([\d,]+)", out).group(1).split(",")
     return [outputs[int(i)] for i in ids]
