@@ -20,6 +20,7 @@ from stepedge.config import Config, ConfigError, band_names
 from stepedge.formats.results_json import read_results_json
 from stepedge.formats.setup_stamp import read_setup_stamp, recorded_digest, write_setup_stamp
 from stepedge.render.fastpath import events_per_path
+from stepedge.render.setup import stack_interfaces
 from stepedge.render.volpath import band_groups
 
 if TYPE_CHECKING:
@@ -83,9 +84,7 @@ def run_cost(plan: Plan) -> RunCost:
     config = plan.config
     g, r = config.grid, config.render
     if r.integrator == "fast":  # one path set per (t, g, mu) serves the whole alpha axis
-        walk = config.setup.interfaces == "multiple_scattering" and (
-            config.setup.reflector.roughness > 0 or config.setup.sample.roughness > 0
-        )
+        walk = any(itf.walk for itf in stack_interfaces(config.setup, 1.0))
         seconds = (
             (ROUGH_WALK_FACTOR if walk else 1.0)
             * len(g.g)

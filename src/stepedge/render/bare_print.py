@@ -35,7 +35,7 @@ import numpy as np
 from stepedge.config import Config, ReflectorAlbedos, RenderSettings, Setup, band_names
 from stepedge.io import import_closure, source_hash
 from stepedge.provenance import json_sha256
-from stepedge.render.setup import COATING, Interface
+from stepedge.render.setup import Interface, coating_interface
 from stepedge.seeds import derive_seed, pass_seed
 
 __all__ = [
@@ -65,19 +65,7 @@ class ReflectorAlbedoError(ValueError):
 def bare_print_interfaces(setup: Setup, thickness_mm: float = 0.0) -> tuple[Interface, ...]:
     """The bare glossy print in air: its coating's interface (coating IOR below, air above); the
     thickness argument (a tracer's stack signature) is ignored."""
-    refl = setup.reflector
-    return (
-        Interface(
-            name=COATING,
-            z_mm=refl.coating_thickness_mm,
-            ior_below=refl.coating_ior,
-            ior_above=1.0,
-            medium_below=False,
-            medium_above=False,
-            roughness=refl.roughness,
-            microfacet=setup.interfaces,
-        ),
-    )
+    return (coating_interface(setup, 1.0),)
 
 
 @dataclass(frozen=True)

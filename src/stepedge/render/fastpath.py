@@ -198,7 +198,7 @@ class FastTracer:
         # plane 0 is the reflector's base (albedo 1: it is factored out), planes 1.. the interfaces;
         # layer r lies between planes r - 1 and r, layer n_planes is the air above the stack
         self._bsdfs = [mi.load_dict(reflector_bsdf(setup, (1.0, 1.0, 1.0)))]
-        walk = [itf.rough and itf.microfacet == "multiple_scattering" for itf in interfaces]
+        walk = [itf.walk for itf in interfaces]
         shared = None
         if any(walk):
             # one walk instance for every energy-conserving rough plane, its parameters per plane

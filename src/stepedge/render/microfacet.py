@@ -86,7 +86,7 @@ def _walk(mi: Any, dr: Any, wi: Any, eta: Any, alpha: Any, rng: Any, active: Any
         h_new = dr.select(down, inv_c1(u * c1(h)), dr.select(flat, h, h_hit))
         return h_new, leave
 
-    def scatter(wr: Any, hr: Any, outside: Any, go: Any, rng: Any) -> tuple[Any, Any]:
+    def scatter(wr: Any, outside: Any, go: Any, rng: Any) -> tuple[Any, Any]:
         """A microfacet hit of the ray ``wr`` on the side ``outside``: a visible normal, then reflect or
         refract with Fresnel's probability (Heitz et al. 2016, supplemental, ``samplePhaseFunction``)."""
         sign = dr.select(outside, 1.0, -1.0)  # the inside of the microsurface is the upper side of the mirrored one
@@ -101,7 +101,7 @@ def _walk(mi: Any, dr: Any, wi: Any, eta: Any, alpha: Any, rng: Any, active: Any
 
     def body(wr: Any, hr: Any, outside: Any, go: Any, order: Any, ok: Any, rng: Any) -> tuple[Any, ...]:
         # the hit at height hr, then the next height on the new direction, or the exit
-        wo, out_new = scatter(wr, hr, outside, go, rng)
+        wo, out_new = scatter(wr, outside, go, rng)
         wr = dr.select(go, wo, wr)
         outside = dr.select(go, out_new, outside)
         order = dr.select(go, order + 1, order)
@@ -137,8 +137,7 @@ def sample_walk(
     direction, its weight (1, times the radiance scaling of a net refraction when ``radiance``; 0 for a
     walk that failed), the relative IOR crossed (1 for a reflection, as Mitsuba's ``BSDFSample3f.eta``)
     and whether it was reflected. ``eta`` is the IOR below over the IOR above, ``alpha`` the GGX
-    roughness; both may differ per lane. What the registered BSDF does, callable without it (the fast
-    renderer calls it for every rough plane at once)."""
+    roughness; both may differ per lane (:func:`plane_table`). The registered BSDF's ``sample``."""
     front = wi.z > 0.0
     eta_i = dr.select(front, eta, dr.rcp(eta))  # the IOR across the side the light comes from
     wi_up = mi.Vector3f(wi.x, wi.y, dr.abs(wi.z))

@@ -177,7 +177,7 @@ def interface_bsdf(itf: Interface) -> dict[str, Any]:
     as the energy-conserving multiple-scattering microsurface (:mod:`stepedge.render.microfacet`,
     registered with Mitsuba here) or Mitsuba's single-scattering ``roughdielectric``."""
     if itf.rough:
-        if itf.microfacet == "multiple_scattering":
+        if itf.walk:
             microfacet.register()
             return {
                 "type": microfacet.PLUGIN,

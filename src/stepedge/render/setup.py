@@ -16,7 +16,15 @@ from dataclasses import dataclass
 
 from stepedge.config import Setup
 
-__all__ = ["Interface", "COATING", "stack_interfaces", "stack_top_mm", "reflector_base_clearance_mm", "white_reference"]
+__all__ = [
+    "Interface",
+    "COATING",
+    "coating_interface",
+    "stack_interfaces",
+    "stack_top_mm",
+    "reflector_base_clearance_mm",
+    "white_reference",
+]
 
 #: Name of the reflector's coating interface (present when the reflector is glossy).
 COATING = "reflector_coating"
@@ -38,6 +46,27 @@ class Interface:
     def rough(self) -> bool:
         return self.roughness > 0
 
+    @property
+    def walk(self) -> bool:
+        """A rough interface of the energy-conserving model (:mod:`stepedge.render.microfacet`)."""
+        return self.rough and self.microfacet == "multiple_scattering"
+
+
+def coating_interface(setup: Setup, ior_above: float) -> Interface:
+    """The glossy reflector's coating interface (coating IOR below, ``ior_above`` above: the gel in the
+    stack, air for the bare print)."""
+    refl = setup.reflector
+    return Interface(
+        name=COATING,
+        z_mm=refl.coating_thickness_mm,
+        ior_below=refl.coating_ior,
+        ior_above=ior_above,
+        medium_below=False,
+        medium_above=False,
+        roughness=refl.roughness,
+        microfacet=setup.interfaces,
+    )
+
 
 def stack_interfaces(setup: Setup, thickness_mm: float) -> tuple[Interface, ...]:
     """The dielectric interfaces above the reflector's base, bottom to top, for a sample of
@@ -48,18 +77,7 @@ def stack_interfaces(setup: Setup, thickness_mm: float) -> tuple[Interface, ...]
     zc = 0.0
     if refl.roughness > 0:
         zc = refl.coating_thickness_mm
-        coating = (
-            Interface(
-                name=COATING,
-                z_mm=zc,
-                ior_below=refl.coating_ior,
-                ior_above=gel.ior,
-                medium_below=False,
-                medium_above=False,
-                roughness=refl.roughness,
-                microfacet=setup.interfaces,
-            ),
-        )
+        coating = (coating_interface(setup, gel.ior),)
     z0 = zc + gel.thickness_mm
     z1 = z0 + thickness_mm
     z2 = z1 + gel.thickness_mm
