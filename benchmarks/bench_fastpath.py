@@ -23,8 +23,8 @@
 
 4. **Rough interfaces**: path sets of the paper's setup with the energy-conserving interfaces
    (``setup.interfaces: multiple_scattering``) and Mitsuba's single-scattering ``roughdielectric``
-   side by side: seconds per set, the ratio, and how much brighter a record is with the light the
-   single-scattering model drops.
+   side by side, with the same tracer: CPU and wall seconds per set, the ratio, and how much brighter
+   a record is with the light the single-scattering model drops.
 
     .venv/bin/python benchmarks/bench_fastpath.py [--spp 1024] [--threads 2] [--sections rough dictionary]
 """
@@ -272,7 +272,9 @@ def paper_dictionary(args, data, n_set_needed: float) -> None:
 def rough_interfaces(args, data) -> None:
     """The cost of energy-conserving rough interfaces: path sets of the paper's setup with
     ``setup.interfaces`` multiple_scattering (the default) and single_scattering (Mitsuba's
-    roughdielectric), side by side in this run, best of 3 alternating rounds."""
+    roughdielectric), side by side in this run with the same tracer, best of 3 alternating rounds; CPU
+    time (the process's, Dr.Jit's worker threads included: what a core-hour counts, and less disturbed
+    by other processes on the machine than wall time) and wall time."""
     renderers = {}
     for mode in ("multiple_scattering", "single_scattering"):
         d = {**data, "setup": {**data["setup"], "interfaces": mode}}
@@ -284,28 +286,40 @@ def rough_interfaces(args, data) -> None:
     print(
         f"4. rough interfaces, paper setup: a path set of {scan.paths_per_set} paths (4 passes of {lanes}), "
         f"{args.threads} threads, best of 3; multiple_scattering (energy-conserving walk) vs single_scattering "
-        "(roughdielectric)"
+        "(roughdielectric), CPU seconds (wall seconds)"
     )
-    head = f"{'set (t, mu, g 0.4)':20s} {'multiple s':>10s} {'single s':>9s} {'ratio':>6s}"
+    head = f"{'set (t, mu, g 0.4)':20s} {'multiple s':>13s} {'single s':>13s} {'ratio':>11s}"
     print(f"{head} {'record (alpha 0.99) m/s':>24s}")
-    total = {mode: 0.0 for mode in renderers}
+    total = {(mode, clock): 0.0 for mode in renderers for clock in ("cpu", "wall")}
     for t, mu in ((0.5, 1.0), (0.5, 4.0), (1.0, 14.0), (1.0, 30.0)):
-        best = {mode: np.inf for mode in renderers}
+        best = {key: np.inf for key in total}
         level = {}
         for rep in range(3):
             for mode, fr in renderers.items():
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 res = fr.render_set(t_mm=t, g=0.4, mu_per_mm=mu, seed=40 + rep)
-                best[mode] = min(best[mode], time.perf_counter() - t0)
+                best[mode, "cpu"] = min(best[mode, "cpu"], time.process_time() - c0)
+                best[mode, "wall"] = min(best[mode, "wall"], time.perf_counter() - t0)
                 ia = int(np.argmin(np.abs(np.array(fr.alphas) - 0.99)))
                 level[mode] = float(res.mean[ia].mean())
+        for key in total:
+            total[key] += best[key]
+        cols = []
         for mode in renderers:
-            total[mode] += best[mode]
-        m, s = best["multiple_scattering"], best["single_scattering"]
+            cols.append(f"{best[mode, 'cpu']:6.2f} ({best[mode, 'wall']:4.2f})")
+        ratio_cpu = best["multiple_scattering", "cpu"] / best["single_scattering", "cpu"]
+        ratio_wall = best["multiple_scattering", "wall"] / best["single_scattering", "wall"]
         lv = level["multiple_scattering"] / level["single_scattering"]
-        print(f"{f't {t}, mu {mu:g}':20s} {m:10.2f} {s:9.2f} {m / s:6.2f} {lv:24.3f}")
-    ratio = total["multiple_scattering"] / total["single_scattering"]
-    print(f"   cost ratio over these sets (multiple / single scattering interfaces): {ratio:.2f}")
+        print(
+            f"{f't {t}, mu {mu:g}':20s} {cols[0]:>13s} {cols[1]:>13s} {ratio_cpu:4.2f} ({ratio_wall:4.2f}) {lv:24.3f}"
+        )
+    ratio = {
+        clock: total["multiple_scattering", clock] / total["single_scattering", clock] for clock in ("cpu", "wall")
+    }
+    print(
+        f"   cost ratio over these sets (multiple / single scattering interfaces): {ratio['cpu']:.2f} in CPU time "
+        f"({ratio['wall']:.2f} in wall time)"
+    )
 
 
 SECTIONS = ("efficiency", "events", "dictionary", "rough")

@@ -12,6 +12,7 @@ from conftest import tiny_data
 
 from stepedge.config import load_config
 from stepedge.medium import Medium
+from stepedge.render import fastpath
 from stepedge.render.fastpath import FastRenderer, FastTracer, PathSet, accumulate
 from stepedge.seeds import pass_seed
 
@@ -90,6 +91,29 @@ def test_glossy_reflector_and_rough_sample_are_accepted():
     cfg = load_config(data)
     res = FastRenderer(cfg.setup, cfg.render, (0.5, 0.99)).render_set(t_mm=0.5, g=0.4, mu_per_mm=2.0, seed=3)
     assert np.isfinite(res.mean).all() and (res.mean[:, :, -1] > res.mean[:, :, 0]).all()
+
+
+@pytest.mark.parametrize("rough", [False, True])
+def test_a_path_does_not_depend_on_the_lane_that_traces_it(monkeypatch, rough):
+    """A lane whose path ends starts the next path of the pass; each path's random numbers come from its own
+    index, so one path per lane (every path from the first step in its own lane, as Mitsuba's sampler seeds a
+    wavefront) and many paths per lane trace the same paths, byte for byte."""
+    data = tiny_data(integrator="fast", paths_per_set=4096, passes=4, max_depth=512)
+    if rough:
+        data["setup"]["reflector"].update(roughness=0.15)
+        data["setup"]["sample"] = {"roughness": 0.05}
+    cfg = load_config(data)
+    tracer = FastTracer(cfg.setup, cfg.render)
+    tracer.update(t_mm=1.0, g=0.4, mu_per_mm=20.0)
+    sets = {}
+    for per_lane in (1, 7, 1 << 20):
+        monkeypatch.setattr(fastpath, "PATHS_PER_LANE", per_lane)
+        sets[per_lane] = tracer.trace(9, 3000, 0.99)
+    assert tracer._lanes(3000) == 256 and (sets[1].weight > 0).sum() > 300 and sets[1].hit_x.size > 300
+    for per_lane in (7, 1 << 20):
+        for field in ("weight", "k", "hit_path", "hit_x"):
+            assert getattr(sets[1], field).tobytes() == getattr(sets[per_lane], field).tobytes(), (per_lane, field)
+        assert sets[1].n_paths == sets[per_lane].n_paths and sets[1].nan_paths == sets[per_lane].nan_paths
 
 
 def test_one_path_set_gives_every_alpha_and_sane_records():

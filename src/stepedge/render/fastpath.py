@@ -51,11 +51,20 @@ contributes only if it escapes with ``depth < max_depth``. Russian roulette (off
 the largest albedo of the grid: the same for every record of the set and independent of the
 reflector colour, and compensated by ``1/q``, so every record stays unbiased.
 
-Determinism: each lane's random numbers depend only on the pass seed and the lane index; reflector
+Lanes and paths: Dr.Jit's LLVM backend runs a loop for a SIMD packet of 8 or 16 lanes until its last
+lane is done, and path lengths in the slab are broad (at mu t = 30 the longest of 16 paths has 6 times
+the events of the mean one). On the CPU a pass therefore runs fewer lanes than paths
+(:data:`PATHS_PER_LANE`): a lane whose path ends leaves the path's outputs at the path's index and
+starts the next path of the pass (an atomic counter), so a packet idles only at the pass's end. This
+traces the paths 2 to 3 times faster and changes no path: each path's random numbers are the PCG32
+stream that Mitsuba's independent sampler gives its lane of that index (seeded from the pass seed and
+the path's index), whichever lane traces it.
+
+Determinism: each path's random numbers depend only on the pass seed and the path's index; reflector
 hits are appended to a shared buffer in whatever order the threads run, then sorted canonically in
 NumPy, and all sums are formed in NumPy in float64. A path set's bytes therefore do not depend on
-the thread count. Paths with a non-finite weight or hit position are counted and dropped, like the
-NaN samples of :mod:`stepedge.render.volpath`.
+the thread count or on the lanes that traced it. Paths with a non-finite weight or hit position are
+counted and dropped, like the NaN samples of :mod:`stepedge.render.volpath`.
 
 The standard error comes from batch means: a set is traced in ``render.passes`` independent passes
 of ``render.paths_per_set / render.passes`` paths, each with its own seed.
@@ -78,6 +87,9 @@ from stepedge.render.mc_error import pass_statistics
 from stepedge.render.scene import interface_bsdf, light_dict, medium_dict, reflector_bsdf, select_variant
 from stepedge.render.setup import Interface, stack_interfaces, white_reference
 from stepedge.seeds import pass_seed
+
+#: Paths per lane of a pass on the CPU (:meth:`FastTracer._lanes`): a lane whose path ends starts the next.
+PATHS_PER_LANE = 32
 
 __all__ = ["FastPathError", "PathSet", "SetResult", "FastTracer", "FastRenderer", "accumulate", "events_per_path"]
 
@@ -144,7 +156,8 @@ class _PathState(NamedTuple):
     eta: Any  # Float: product of the relative IORs crossed (radiance scaling of Russian roulette)
     weight: Any  # Float: the throughput at escape (0 until the path escapes)
     esc_d: Any  # Vector3f: the direction of escape (for the emitter, evaluated after the loop)
-    sampler: Any  # mi.Sampler: the lane's random numbers
+    pid: Any  # UInt32: the path the lane traces (its random numbers and its outputs)
+    rng: Any  # mi.PCG32: the path's random numbers (the stream of Mitsuba's independent sampler for the path)
 
 
 @dataclass(frozen=True)
@@ -153,15 +166,27 @@ class _BaseHits:
 
     count: Any  # UInt32 (1,): hits so far, also those beyond the buffer (the pass is then rerun)
     x_mm: Any  # Float (capacity,): lateral position of each hit
-    lane: Any  # UInt32 (capacity,): the lane (path) of each hit
+    lane: Any  # UInt32 (capacity,): the path of each hit
     capacity: Any  # opaque UInt32: the buffers' length
-    lane_index: Any  # UInt32 (lanes,): each lane's index
 
-    def record(self, dr: Any, mi: Any, is_base: Any, x_mm: Any) -> None:
-        """Append the lateral position of every lane in ``is_base`` (a base hit: its albedo is factored out)."""
+    def record(self, dr: Any, mi: Any, is_base: Any, x_mm: Any, pid: Any) -> None:
+        """Append the lateral position of every lane in ``is_base`` (a base hit: its albedo is factored out)
+        and the lane's path ``pid``."""
         slot = dr.scatter_inc(self.count, mi.UInt32(0), is_base)
         dr.scatter(self.x_mm, x_mm, slot, is_base & (slot < self.capacity))
-        dr.scatter(self.lane, self.lane_index, slot, is_base & (slot < self.capacity))
+        dr.scatter(self.lane, pid, slot, is_base & (slot < self.capacity))
+
+
+@dataclass(frozen=True)
+class _PathOutputs:
+    """What a pass's paths leave, indexed by path, written when a path ends; and the next path to start."""
+
+    weight: Any  # Float (n,): the throughput at escape (0: the path did not escape)
+    k: Any  # UInt32 (n,): scattering events
+    esc_d: Any  # Vector3f (n,): the direction of escape
+    next_path: Any  # UInt32 (1,): paths started after the first ``lanes`` (a lane whose path ends takes the next)
+    lanes: Any  # opaque UInt32: the lanes, which start the paths 0 .. lanes - 1
+    n_paths: Any  # opaque UInt32: the paths of the pass
 
 
 @dataclass(frozen=True)
@@ -174,6 +199,9 @@ class _LoopInputs:
     phase: Any  # the medium's HG phase function
     channel: Any  # UInt32 0: the medium is grey
     frame: Any  # Frame3f: every plane's frame (normal +z)
+    seed: Any  # opaque UInt32: the pass's seed (each path's random numbers derive from it and the path)
+    z_top: Any  # Float: the height of the top plane (a path starts 1 mm above it)
+    out: _PathOutputs
 
 
 class FastTracer:
@@ -234,30 +262,65 @@ class FastTracer:
         self._medium_params["phase_function.g"] = dr.opaque(mi.Float, float(g))
         self._medium_params.update()
 
+    def _lanes(self, n: int) -> int:
+        """The lanes that trace a pass of ``n`` paths: on the CPU a lane whose path ends starts the next one
+        (:data:`PATHS_PER_LANE` paths per lane, at least 256 lanes per thread), so that a SIMD packet does not
+        wait for its longest path."""
+        if not self.variant.startswith("llvm"):
+            return n
+        return min(n, max(-(-n // PATHS_PER_LANE), 256 * int(self.settings.threads)))
+
+    def _new_path(self, pid: Any, seed: Any, z_top: Any) -> tuple[Any, Any]:
+        """The start of path ``pid``: its random numbers (PCG32 seeded as Mitsuba's independent sampler seeds
+        its lane ``pid``: the Tiny Encryption Algorithm of the seed and the index) and its position, 1 mm above
+        the top plane at a random height within the record."""
+        mi = self._mi
+        v0, v1 = mi.sample_tea_32(seed, pid)
+        rng = mi.PCG32()
+        rng.seed(mi.UInt64(v0), mi.UInt64(v1))
+        y = (rng.next_float32() - 0.5) * self.setup.record.height_mm
+        return mi.Point3f(0.0, y, z_top + 1.0), rng
+
     def _trace_dr(self, seed: int, n: int, cap: int, alpha_max: float) -> tuple[Any, ...]:
-        """One pass of ``n`` lanes: each lane's escape weight (emitter included) and scattering count, and
-        the base hits (count, lateral offsets, lanes) in buffers of ``cap`` entries."""
+        """One pass of ``n`` paths: each path's escape weight (emitter included) and scattering count, and
+        the base hits (count, lateral offsets, paths) in buffers of ``cap`` entries. A path's random numbers
+        depend only on the seed and the path's index, never on the lane that traces it."""
         mi, dr = self._mi, self._dr
-        sampler = mi.load_dict({"type": "independent"})
-        sampler.seed(dr.opaque(mi.UInt32, seed), n)
+        lanes = self._lanes(n)
+        seed_o = dr.opaque(mi.UInt32, seed)
         cap_o = dr.opaque(mi.UInt32, cap)
         log_alpha_max = dr.opaque(mi.Float, math.log(alpha_max) if alpha_max > 0 else -1e30)
-        lane = dr.arange(mi.UInt32, n)
+        pid = dr.arange(mi.UInt32, lanes)
         z_top = dr.gather(mi.Float, self._z, mi.UInt32(self.n_planes - 1))
-        y = (sampler.next_1d() - 0.5) * self.setup.record.height_mm
-        p0 = mi.Point3f(0.0, y, z_top + 1.0)
+        p0, rng = self._new_path(pid, seed_o, z_top)
         hits = _BaseHits(
             count=dr.zeros(mi.UInt32, 1),
             x_mm=dr.zeros(mi.Float, cap),
             lane=dr.zeros(mi.UInt32, cap),
             capacity=cap_o,
-            lane_index=lane,
+        )
+        out = _PathOutputs(
+            weight=dr.zeros(mi.Float, n),
+            k=dr.zeros(mi.UInt32, n),
+            esc_d=dr.zeros(mi.Vector3f, n),
+            next_path=dr.zeros(mi.UInt32, 1),
+            lanes=dr.opaque(mi.UInt32, lanes),
+            n_paths=dr.opaque(mi.UInt32, n),
         )
         # created before the loop (in this order), as the kernel's other inputs
         phase = self.medium.phase_function()
         channel = mi.UInt32(0)
         frame = mi.Frame3f(mi.Vector3f(1.0, 0.0, 0.0), mi.Vector3f(0.0, 1.0, 0.0), mi.Vector3f(0.0, 0.0, 1.0))
-        loop = _LoopInputs(log_alpha_max=log_alpha_max, hits=hits, phase=phase, channel=channel, frame=frame)
+        loop = _LoopInputs(
+            log_alpha_max=log_alpha_max,
+            hits=hits,
+            phase=phase,
+            channel=channel,
+            frame=frame,
+            seed=seed_o,
+            z_top=z_top,
+            out=out,
+        )
         start = _PathState(
             active=mi.Bool(True),
             p=p0,
@@ -269,24 +332,53 @@ class FastTracer:
             eta=mi.Float(1.0),
             weight=mi.Float(0.0),
             esc_d=mi.Vector3f(0.0, 0.0, 1.0),
-            sampler=sampler,
+            pid=pid,
+            rng=rng,
         )
-        end = _PathState(
-            *dr.while_loop(
-                tuple(start),
-                lambda active, *_: active,
-                lambda *state: tuple(self._step(loop, _PathState(*state))),
-                labels=_PathState._fields,
-                label="stepedge_fastpath",
-            )
+        dr.while_loop(
+            tuple(start),
+            lambda active, *_: active,
+            lambda *state: tuple(self._next_path(loop, state[0], self._step(loop, _PathState(*state)))),
+            labels=_PathState._fields,
+            label="stepedge_fastpath",
         )
         # the light's radiance for each escaping direction (ring envmap or constant environment)
-        esc = end.weight != 0
+        esc = out.weight != 0
         si_env = dr.zeros(mi.SurfaceInteraction3f, n)
-        si_env.wi = -end.esc_d
-        weight = dr.select(esc, end.weight * _grey(mi, self.emitter.eval(si_env, esc)), 0.0)
-        dr.eval(weight, end.k, hits.count, hits.x_mm, hits.lane)
-        return weight, end.k, hits.count, hits.x_mm, hits.lane
+        si_env.wi = -out.esc_d
+        weight = dr.select(esc, out.weight * _grey(mi, self.emitter.eval(si_env, esc)), 0.0)
+        dr.eval(weight, out.k, hits.count, hits.x_mm, hits.lane)
+        return weight, out.k, hits.count, hits.x_mm, hits.lane
+
+    def _next_path(self, loop: _LoopInputs, started: Any, path: _PathState) -> _PathState:
+        """A lane whose path ended in this step (active before it, ``started``) leaves the path's outputs at
+        its index and starts the next path of the pass, if any is left."""
+        mi, dr = self._mi, self._dr
+        out = loop.out
+        ended = started & ~path.active
+        dr.scatter(out.weight, path.weight, path.pid, ended)
+        dr.scatter(out.k, path.k, path.pid, ended)
+        dr.scatter(out.esc_d, path.esc_d, path.pid, ended)
+        new = dr.scatter_inc(out.next_path, mi.UInt32(0), ended) + out.lanes
+        fresh = ended & (new < out.n_paths)
+        p0, rng0 = self._new_path(new, loop.seed, loop.z_top)
+        rng = path.rng
+        rng.state = dr.select(fresh, rng0.state, rng.state)
+        rng.inc = dr.select(fresh, rng0.inc, rng.inc)
+        return _PathState(
+            active=path.active | fresh,
+            p=dr.select(fresh, p0, path.p),
+            d=dr.select(fresh, mi.Vector3f(0.0, 0.0, -1.0), path.d),
+            layer=dr.select(fresh, self.n_planes, path.layer),
+            depth=dr.select(fresh, 0, path.depth),
+            k=dr.select(fresh, 0, path.k),
+            thr=dr.select(fresh, 1.0, path.thr),
+            eta=dr.select(fresh, 1.0, path.eta),
+            weight=dr.select(fresh, 0.0, path.weight),
+            esc_d=dr.select(fresh, mi.Vector3f(0.0, 0.0, 1.0), path.esc_d),
+            pid=dr.select(fresh, new, path.pid),
+            rng=rng,
+        )
 
     def _step(self, loop: _LoopInputs, path: _PathState) -> _PathState:
         """One event of every active lane: Russian roulette, the free flight to a scattering in the slab or
@@ -294,12 +386,19 @@ class FastTracer:
         mi, dr = self._mi, self._dr
         max_depth, rr_depth = int(self.settings.max_depth), int(self.settings.rr_depth)
         ext = float(self.setup.lateral_extent_mm)
-        active, p, d, layer, depth, k, thr, eta, weight, esc_d, sampler = path
-        active &= depth < max_depth
+        active, p, d, layer, depth, k, thr, eta, weight, esc_d, pid, rng = path
+
+        def next_1d(mask: Any) -> Any:
+            return rng.next_float32(mask)
+
+        def next_2d(mask: Any) -> Any:
+            u = rng.next_float32(mask)
+            return mi.Point2f(u, rng.next_float32(mask))
+
         if rr_depth < max_depth:
             q = dr.minimum(thr * dr.square(eta) * dr.exp(loop.log_alpha_max * mi.Float(k)), 0.95)
             rr = active & (depth > rr_depth)
-            survive = sampler.next_1d(rr) < q
+            survive = next_1d(rr) < q
             active &= survive | ~rr
             thr = dr.select(rr & survive, thr / q, thr)
         # the next plane: the one below the lane's layer when it goes down, above when it goes up
@@ -313,15 +412,15 @@ class FastTracer:
         tp = dr.select(hit, tp, dr.inf)
         # free flight in the slab; a surface interaction elsewhere (or when the flight reaches a plane)
         act_m = active & (layer == self.sample_layer)
-        mei = self.medium.sample_interaction(mi.Ray3f(p, d), sampler.next_1d(act_m), loop.channel, act_m)
+        mei = self.medium.sample_interaction(mi.Ray3f(p, d), next_1d(act_m), loop.channel, act_m)
         scatter = act_m & mei.is_valid() & (mei.t < tp)
         surface = active & ~scatter
         # scattering event in the slab: albedo factored out (k counts them), HG phase sampling
         depth = dr.select(scatter, depth + 1, depth)
         k = dr.select(scatter, k + 1, k)
         scatter &= depth < max_depth
-        ctx = mi.PhaseFunctionContext(sampler)
-        wo, pw, ppdf = loop.phase.sample(ctx, mei, sampler.next_1d(scatter), sampler.next_2d(scatter), scatter)
+        ctx = mi.PhaseFunctionContext(None)  # HG samples from the numbers it is given
+        wo, pw, ppdf = loop.phase.sample(ctx, mei, next_1d(scatter), next_2d(scatter), scatter)
         thr = dr.select(scatter, thr * _grey(mi, pw), thr)
         # escape: keep the throughput and direction; the emitter is evaluated after the loop
         escaped = surface & ~hit
@@ -339,8 +438,8 @@ class FastTracer:
             si.prim_index = plane  # the shared walk's plane (microfacet.plane_table)
         bsdf = dr.gather(mi.BSDFPtr, self._bsdf_ptrs, plane, surface)
         # a base hit: record the lateral position (albedo factored out)
-        loop.hits.record(dr, mi, surface & (plane == 0), ph.x)
-        bs, bw = bsdf.sample(mi.BSDFContext(), si, sampler.next_1d(surface), sampler.next_2d(surface), surface)
+        loop.hits.record(dr, mi, surface & (plane == 0), ph.x, pid)
+        bs, bw = bsdf.sample(mi.BSDFContext(), si, next_1d(surface), next_2d(surface), surface)
         thr = dr.select(surface, thr * _grey(mi, bw), thr)
         eta = dr.select(surface, eta * bs.eta, eta)
         depth = dr.select(surface, depth + 1, depth)
@@ -348,8 +447,9 @@ class FastTracer:
         layer = dr.select(surface, dr.select(bs.wo.z > 0, plane + 1, plane), layer)
         p = dr.select(scatter, mei.p, dr.select(surface, si.p, p))
         d = dr.select(scatter, wo, dr.select(surface, bs.wo, d))
-        active = (scatter | surface) & (thr != 0)
-        return _PathState(active, p, d, layer, depth, k, thr, eta, weight, esc_d, sampler)
+        # a path ends when it escapes, is absorbed (roulette, a failed walk) or reaches max_depth
+        active = (scatter | surface) & (thr != 0) & (depth < max_depth)
+        return _PathState(active, p, d, layer, depth, k, thr, eta, weight, esc_d, pid, rng)
 
     def trace(self, seed: int, n: int, alpha_max: float = 1.0) -> PathSet:
         """Trace ``n`` paths with the given seed for the current (t, g, mu) (see :meth:`update`)."""
