@@ -209,8 +209,8 @@ def test_one_file_given_as_two_captures_stops_naming_both_rows(tmp_path):
 
 
 def test_the_expected_cost_is_the_measured_one_and_warns_above_the_threshold():
-    """The paper's dictionary (config/paper.yaml over config/config.yaml): docs/speed.md measured 0.62
-    core-hours in CPU time for its 105 render jobs (0.51 with single-scattering interfaces); a grid ten
+    """The paper's dictionary (config/paper.yaml over config/config.yaml): docs/speed.md measured 0.33
+    core-hours in CPU time for its 105 render jobs (0.27 with single-scattering interfaces); a grid ten
     times larger in g and t warns."""
     from conftest import REPO
 
@@ -222,10 +222,10 @@ def test_the_expected_cost_is_the_measured_one_and_warns_above_the_threshold():
     paper = make_plan(data)
     cost = run_cost(paper)
     assert cost.render_jobs == 105 and cost.jobs > cost.render_jobs
-    assert 0.55 < cost.core_hours < 0.70, cost
+    assert 0.29 < cost.core_hours < 0.37, cost
     single_setup = {"interfaces": "single_scattering", "reflector": {"albedo_meaning": "base"}}
     single = run_cost(make_plan(merged(data, {"setup": single_setup})))
-    assert 0.45 < single.core_hours < 0.57, single
+    assert 0.24 < single.core_hours < 0.30, single
     assert cost_report(paper)[1] == []
     big = merged(data, {"grid": {"t_mm": [0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0], "g": [i / 20 for i in range(18)]}})
     line, (warning,) = cost_report(make_plan(big))
