@@ -215,3 +215,87 @@ def test_the_walk_is_reciprocal(pair):
     sigma = math.hypot(se_ab * n_a**2, se_ba * n_b**2)
     assert lhs > 20 * sigma, (lhs, sigma)  # the cones exchange enough light to test
     assert abs(lhs - rhs) < 4 * sigma, (lhs, rhs, sigma)
+
+
+def _eager_walk(wi, eta, alpha, seed: int):
+    """Heitz et al. 2016's dielectric walk as written down, every step's next height drawn and computed at
+    once (the microfacet module defers it to the walks that go on): exit directions (n, 3), whether each
+    walk left on the side it came from and its microfacet interactions, for ``wi`` (n, 3) above the
+    microsurface."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from stepedge.render.microfacet import MAX_ORDER, lambda_ggx, sample_vndf_ggx
+
+    n = wi.shape[0]
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, n)
+    u1, u2 = sampler.next_1d(), sampler.next_2d()
+    bits = [dr.reinterpret_array(mi.UInt32, mi.Float(v)) for v in (u1, u2.x, u2.y)]
+    rng = mi.PCG32()
+    rng.seed(mi.UInt64(bits[0]) << 32 | mi.UInt64(bits[1]), mi.UInt64(bits[2]))
+    alpha, eta = mi.Float(alpha), mi.Float(eta)
+
+    def c1(h):
+        return dr.clip(0.5 * (h + 1.0), 0.0, 1.0)
+
+    def inv_c1(u):
+        return dr.clip(2.0 * u - 1.0, -1.0, 1.0)
+
+    def height(w, h, u):
+        lam = lambda_ggx(dr, w, alpha)
+        down, flat = w.z < -0.9999, dr.abs(w.z) < 1e-4
+        log_c1 = dr.log(dr.maximum(c1(h), 1e-30))
+        log_u = dr.log(dr.maximum(1.0 - u, 1e-30))
+        leave = (w.z > 0.9999) | (~down & ~flat & (w.z > 0.0) & (log_u < lam * log_c1))
+        h_hit = inv_c1(dr.exp(log_c1 - log_u / lam))
+        return dr.select(down, inv_c1(u * c1(h)), dr.select(flat, h, h_hit)), leave
+
+    def body(wr, hr, outside, go, order, ok, rng):
+        sign = dr.select(outside, 1.0, -1.0)
+        eta_ = dr.select(outside, eta, dr.rcp(eta))
+        v1, v2 = rng.next_float32(go), rng.next_float32(go)
+        wm = sample_vndf_ggx(mi, dr, -wr * sign, v1, v2, alpha) * sign
+        f, cos_t, _, eta_ti = mi.fresnel(dr.abs(dr.dot(-wr, wm)), eta_)
+        reflect = rng.next_float32(go) < f
+        wo = dr.select(reflect, mi.reflect(-wr, wm), dr.normalize(mi.refract(-wr, wm, cos_t, eta_ti)))
+        wr = dr.select(go, wo, wr)
+        outside = dr.select(go, dr.select(reflect, outside, ~outside), outside)
+        order = dr.select(go, order + 1, order)
+        sign = dr.select(outside, 1.0, -1.0)
+        h_new, leave = height(wr * sign, hr * sign, rng.next_float32(go))
+        hr = dr.select(go & ~leave, h_new * sign, hr)
+        go &= ~leave
+        bad = go & ((order >= MAX_ORDER) | ~dr.isfinite(hr) | ~dr.isfinite(wr.z))
+        return wr, hr, outside, go & ~bad, order, ok & ~bad, rng
+
+    wr0 = -mi.Vector3f(*(mi.Float(np.ascontiguousarray(wi[:, i], np.float32)) for i in range(3)))
+    h0, _ = height(wr0, mi.Float(1.998), rng.next_float32())
+    state = (wr0, h0, mi.Bool(True), mi.Bool(True), mi.UInt32(0), mi.Bool(True), rng)
+    while dr.any(state[3]):
+        state = body(*state)
+        dr.eval(state)
+    wr, _, outside, _, order, ok, _ = state
+    wo = np.stack([np.asarray(wr.x), np.asarray(wr.y), np.asarray(wr.z)], axis=1)
+    return wo, np.asarray(outside & ok), np.asarray(order)
+
+
+@pytest.mark.parametrize("alpha", [0.05, 0.15, 0.6])
+def test_the_walk_draws_the_exit_of_the_walk_as_written_down(alpha):
+    """The walk defers each step's next height to the walks that go on (most end at their first
+    microfacet); every exit is the one of the walk computed step by step, bit for bit, at every
+    incident angle, from either side of the microsurface."""
+    rng = np.random.default_rng(3)
+    n = 1 << 16
+    cos_t = rng.uniform(0.02, 1.0, n)
+    phi = rng.uniform(0.0, 2 * np.pi, n)
+    s = np.sqrt(1 - cos_t**2)
+    wi = np.stack([s * np.cos(phi), s * np.sin(phi), cos_t], axis=1)
+    for int_ior, ext_ior in ((1.5, 1.0), (1.0, 1.5)):
+        wo, weight = _sample(_bsdf(alpha, int_ior, ext_ior), wi, seed=11)
+        ref, same_side, order = _eager_walk(wi, int_ior / ext_ior, alpha, seed=11)
+        assert wo.tobytes() == ref.tobytes()
+        np.testing.assert_array_equal(weight > 0, np.ones(n, bool))
+        np.testing.assert_array_equal(wo[:, 2] > 0, same_side)
+        # walks that meet the microsurface more than once are part of the comparison
+        assert np.mean(order >= 2) > {0.05: 1e-4, 0.15: 2e-3, 0.6: 0.05}[alpha], np.mean(order >= 2)

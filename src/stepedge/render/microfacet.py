@@ -71,20 +71,26 @@ def _walk(mi: Any, dr: Any, wi: Any, eta: Any, alpha: Any, rng: Any, active: Any
     def inv_c1(u: Any) -> Any:
         return dr.clip(2.0 * u - 1.0, -1.0, 1.0)
 
-    def next_height(w: Any, h: Any, u: Any) -> tuple[Any, Any]:
-        """The height of the next microfacet hit of a ray of direction ``w`` from height ``h``, seen from
-        the upper side, or leave = True (Heitz et al. 2016, supplemental, ``sampleHeight``)."""
-        lam = lambda_ggx(dr, w, alpha)
-        up, down = w.z > 0.9999, w.z < -0.9999
-        flat = dr.abs(w.z) < 1e-4
+    def terms(w: Any, h: Any, u: Any) -> tuple[Any, ...]:
         # in logarithms: G1 = C1(h)^Lambda (0 downwards), leave when u > 1 - G1, else the hit's height
         # from C1(h_hit) = C1(h) / (1 - u)^(1 / Lambda)
+        lam = lambda_ggx(dr, w, alpha)
+        down, flat = w.z < -0.9999, dr.abs(w.z) < 1e-4
         log_c1 = dr.log(dr.maximum(c1(h), 1e-30))
         log_u = dr.log(dr.maximum(1.0 - u, 1e-30))
-        leave = up | (~down & ~flat & (w.z > 0.0) & (log_u < lam * log_c1))
+        return lam, down, flat, log_c1, log_u
+
+    def leaves(w: Any, h: Any, u: Any) -> Any:
+        """Whether a ray of direction ``w`` from height ``h``, seen from the upper side, leaves the
+        microsurface before its next hit (Heitz et al. 2016, supplemental, ``sampleHeight``)."""
+        lam, down, flat, log_c1, log_u = terms(w, h, u)
+        return (w.z > 0.9999) | (~down & ~flat & (w.z > 0.0) & (log_u < lam * log_c1))
+
+    def next_height(w: Any, h: Any, u: Any) -> Any:
+        """The height of the next microfacet hit of that ray, where it does not leave (the same ``u``)."""
+        lam, down, flat, log_c1, log_u = terms(w, h, u)
         h_hit = inv_c1(dr.exp(log_c1 - log_u / lam))
-        h_new = dr.select(down, inv_c1(u * c1(h)), dr.select(flat, h, h_hit))
-        return h_new, leave
+        return dr.select(down, inv_c1(u * c1(h)), dr.select(flat, h, h_hit))
 
     def scatter(wr: Any, outside: Any, go: Any, rng: Any) -> tuple[Any, Any]:
         """A microfacet hit of the ray ``wr`` on the side ``outside``: a visible normal, then reflect or
@@ -99,32 +105,41 @@ def _walk(mi: Any, dr: Any, wi: Any, eta: Any, alpha: Any, rng: Any, active: Any
         wo = dr.select(reflect, mi.reflect(wi_, wm), dr.normalize(mi.refract(wi_, wm, cos_t, eta_ti)))
         return wo, dr.select(reflect, outside, ~outside)
 
-    def body(wr: Any, hr: Any, outside: Any, go: Any, order: Any, ok: Any, rng: Any) -> tuple[Any, ...]:
-        # the hit at height hr, then the next height on the new direction, or the exit
+    def interact(wr: Any, hr: Any, outside: Any, go: Any, order: Any, ok: Any, rng: Any) -> tuple[Any, ...]:
+        # the hit at height hr, then whether the new direction leaves; its next hit's height waits for
+        # resolve (in the loop, which most walks never enter): the draw u_h is kept for it
         wo, out_new = scatter(wr, outside, go, rng)
         wr = dr.select(go, wo, wr)
         outside = dr.select(go, out_new, outside)
         order = dr.select(go, order + 1, order)
         sign = dr.select(outside, 1.0, -1.0)
-        h_new, leave = next_height(wr * sign, hr * sign, rng.next_float32(go))
-        hr = dr.select(go & ~leave, h_new * sign, hr)
-        go &= ~leave
-        bad = go & ((order >= MAX_ORDER) | ~dr.isfinite(hr) | ~dr.isfinite(wr.z))
+        u_h = rng.next_float32(go)
+        go &= ~leaves(wr * sign, hr * sign, u_h)
+        bad = go & ((order >= MAX_ORDER) | ~dr.isfinite(wr.z))
+        ok &= ~bad
+        go &= ~bad
+        return wr, hr, outside, go, order, ok, rng, u_h
+
+    def resolve(wr: Any, hr: Any, outside: Any, go: Any, order: Any, ok: Any, rng: Any, u_h: Any) -> tuple[Any, ...]:
+        # the next hit's height of a walk that goes on
+        sign = dr.select(outside, 1.0, -1.0)
+        hr = dr.select(go, next_height(wr * sign, hr * sign, u_h) * sign, hr)
+        bad = go & ~dr.isfinite(hr)
         ok &= ~bad
         go &= ~bad
         return wr, hr, outside, go, order, ok, rng
 
     wr0 = -wi
     # the first hit: a ray from above the microsurface (Heitz: height 1 + invC1(0.999)) always hits it
-    hr0, _ = next_height(wr0, mi.Float(1.0 + 0.998), rng.next_float32(active))
+    hr0 = next_height(wr0, mi.Float(1.0 + 0.998), rng.next_float32(active))
     # the first interaction outside the loop: most walks end after it (a packet of lanes that all did
     # never enters the loop)
-    state = body(wr0, hr0, mi.Bool(True), mi.Bool(active), mi.UInt32(0), mi.Bool(True), rng)
-    wr, _, outside, _, _, ok, _ = dr.while_loop(
+    state = interact(wr0, hr0, mi.Bool(True), mi.Bool(active), mi.UInt32(0), mi.Bool(True), rng)
+    wr, _, outside, _, _, ok, _, _ = dr.while_loop(
         state,
-        lambda wr, hr, outside, go, order, ok, rng: go,
-        body,
-        labels=("wr", "hr", "outside", "go", "order", "ok", "rng"),
+        lambda wr, hr, outside, go, order, ok, rng, u_h: go,
+        lambda *state: interact(*resolve(*state)),
+        labels=("wr", "hr", "outside", "go", "order", "ok", "rng", "u_h"),
         label="stepedge_microfacet_walk",
     )
     return wr, outside, ok
