@@ -209,8 +209,8 @@ def test_one_file_given_as_two_captures_stops_naming_both_rows(tmp_path):
 
 
 def test_the_expected_cost_is_the_measured_one_and_warns_above_the_threshold():
-    """The paper's dictionary (config/paper.yaml over config/config.yaml): docs/speed.md measured 0.33
-    core-hours in CPU time for its 105 render jobs (0.27 with single-scattering interfaces); a grid ten
+    """The paper's dictionary (config/paper.yaml over config/config.yaml): docs/speed.md measured 0.33-0.36
+    core-hours in CPU time for its 105 render jobs (0.26-0.29 with single-scattering interfaces); a grid ten
     times larger in g and t warns."""
     from conftest import REPO
 

@@ -336,7 +336,7 @@ properties:
     default: {}
     additionalProperties: false
     properties:
-      warn_core_hours: {description: "Warn before any job when rendering the dictionary is expected to take more core-hours than this (the paper's dictionary with config/paper.yaml: about 0.33).", type: number, exclusiveMinimum: 0, default: 2}
+      warn_core_hours: {description: "Warn before any job when rendering the dictionary is expected to take more core-hours than this (the paper's dictionary with config/paper.yaml: about 0.35).", type: number, exclusiveMinimum: 0, default: 2}
       warn_jobs: {description: "Warn before any job when the run has more jobs than this (render jobs hold render.shard_size path sets or records each).", type: integer, minimum: 1, default: 1000}
   render:
     description: How records are rendered. Everything here except shard_size and threads determines the records' bytes.

@@ -53,12 +53,13 @@ STORE_CONSUMERS = (
 #: Measured costs on this project's machine (docs/speed.md; the render jobs' runtime resources are
 #: sized with wider margins in stepedge.pipeline.workflow): the fast renderer's path events
 #: (:func:`stepedge.render.fastpath.events_per_path`) per CPU-second, from config/paper.yaml's 836 path
-#: sets of 360,448 paths in 0.216 CPU-hours with single-scattering interfaces; the factor the
-#: energy-conserving rough interfaces add (0.280 CPU-hours side by side, `bench_fastpath.py --sections
-#: dictionary [--interfaces single_scattering]`); a render job's start on an empty kernel cache (CPU
-#: seconds); stock volpath's paths per second and thread (README, "Speed").
-FAST_EVENTS_PER_CPU_SECOND = 2.96e7
-ROUGH_WALK_FACTOR = 1.30
+#: sets of 360,448 paths in 0.229 CPU-hours with single-scattering interfaces (0.216 and 0.242 in two
+#: runs); the factor the energy-conserving rough interfaces add (0.280 and 0.311 CPU-hours in the same
+#: runs, `bench_fastpath.py --sections dictionary [--interfaces single_scattering]`); a render job's
+#: start on an empty kernel cache (CPU seconds); stock volpath's paths per second and thread (README,
+#: "Speed").
+FAST_EVENTS_PER_CPU_SECOND = 2.79e7
+ROUGH_WALK_FACTOR = 1.29
 JOB_START_SECONDS = 1.7
 VOLPATH_PATHS_PER_SECOND = 54_494.0
 
