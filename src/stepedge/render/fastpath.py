@@ -18,7 +18,7 @@ Two properties of the virtual setup make this exact (no approximation beyond Mon
   by (pixel column, exponents) and summed over alpha once for all bands; a band then only weighs the
   groups (:func:`accumulate`): N bands cost one trace and one grouping, plus N small weighings.
 
-What is traced (:class:`FastTracer`, pure Dr.Jit/Mitsuba array code, one lane per path; LLVM and
+What is traced (:class:`FastTracer`, pure Dr.Jit/Mitsuba array code, a lane per path at a time; LLVM and
 CUDA variants): an orthographic camera ray straight down at x = 0 into the layer stack of
 :func:`stepedge.render.setup.stack_interfaces`, whose planes (the reflector's base at z = 0, its coating if
 glossy, gel/sample, sample/gel, gel/glass, glass/air) are intersected analytically: a lane knows the
@@ -144,7 +144,8 @@ def _grey(mi: Any, value: Any) -> Any:
 
 
 class _PathState(NamedTuple):
-    """The loop state of the tracer: one entry per lane (path), each a Dr.Jit array over the lanes."""
+    """The loop state of the tracer: one entry per lane (the path it traces), each a Dr.Jit array over the
+    lanes."""
 
     active: Any  # Bool: the path goes on
     p: Any  # Point3f: position (mm), on a plane after a surface interaction
