@@ -24,7 +24,10 @@
 4. **Rough interfaces**: path sets of the paper's setup with the energy-conserving interfaces
    (``setup.interfaces: multiple_scattering``) and Mitsuba's single-scattering ``roughdielectric``
    side by side, with the same tracer: CPU and wall seconds per set, the ratio, and how much brighter
-   a record is with the light the single-scattering model drops.
+   a record is with the light the single-scattering model drops. Beside them the single-scattering sets
+   with one path per lane (``fastpath.PATHS_PER_LANE = 1``), the tracer's cost before a lane chained
+   its paths: the same paths bit for bit, so the last ratio compares an energy-conserving set with what
+   a single-scattering set cost before.
 
     .venv/bin/python benchmarks/bench_fastpath.py [--spp 1024] [--threads 2] [--sections rough dictionary]
 """
@@ -50,6 +53,7 @@ from kernels import SceneTracer, stripped_trace  # noqa: E402
 
 from stepedge.config import load_config  # noqa: E402
 from stepedge.medium import Medium  # noqa: E402
+from stepedge.render import fastpath  # noqa: E402
 from stepedge.render.dictionary import n_shards  # noqa: E402
 from stepedge.render.fastpath import FastRenderer, FastTracer, accumulate  # noqa: E402
 from stepedge.render.volpath import RecordRenderer  # noqa: E402
@@ -276,12 +280,15 @@ def rough_interfaces(args, data) -> None:
     time (the process's, Dr.Jit's worker threads included: what a core-hour counts, and less disturbed
     by other processes on the machine than wall time) and wall time."""
     renderers = {}
-    for mode in ("multiple_scattering", "single_scattering"):
-        d = {**data, "setup": {**data["setup"], "interfaces": mode}}
+    chained = fastpath.PATHS_PER_LANE
+    per_lane = {"multiple_scattering": chained, "single_scattering": chained, "single, 1 path/lane": 1}
+    for mode in per_lane:
+        d = {**data, "setup": {**data["setup"], "interfaces": mode.replace("single, 1 path/lane", "single_scattering")}}
         cfg = load_config(d)
         lanes = cfg.render.paths_per_set // cfg.render.passes
         scan = dataclasses.replace(cfg.render, paths_per_set=4 * lanes, passes=4, threads=args.threads)
         renderers[mode] = FastRenderer(cfg.setup, scan, cfg.grid.alpha)
+        fastpath.PATHS_PER_LANE = per_lane[mode]
         renderers[mode].render_set(t_mm=0.5, g=0.4, mu_per_mm=2.0, seed=0)  # compile outside the timing
     print(
         f"4. rough interfaces, paper setup: a path set of {scan.paths_per_set} paths (4 passes of {lanes}), "
@@ -289,13 +296,14 @@ def rough_interfaces(args, data) -> None:
         "(roughdielectric), CPU seconds (wall seconds)"
     )
     head = f"{'set (t, mu, g 0.4)':20s} {'multiple s':>13s} {'single s':>13s} {'ratio':>11s}"
-    print(f"{head} {'record (alpha 0.99) m/s':>24s}")
+    print(f"{head} {'record (alpha 0.99) m/s':>24s} {'single, 1 path/lane s':>22s} {'ratio':>11s}")
     total = {(mode, clock): 0.0 for mode in renderers for clock in ("cpu", "wall")}
     for t, mu in ((0.5, 1.0), (0.5, 4.0), (1.0, 14.0), (1.0, 30.0)):
         best = {key: np.inf for key in total}
         level = {}
         for rep in range(3):
             for mode, fr in renderers.items():
+                fastpath.PATHS_PER_LANE = per_lane[mode]
                 t0, c0 = time.perf_counter(), time.process_time()
                 res = fr.render_set(t_mm=t, g=0.4, mu_per_mm=mu, seed=40 + rep)
                 best[mode, "cpu"] = min(best[mode, "cpu"], time.process_time() - c0)
@@ -304,21 +312,32 @@ def rough_interfaces(args, data) -> None:
                 level[mode] = float(res.mean[ia].mean())
         for key in total:
             total[key] += best[key]
+        fastpath.PATHS_PER_LANE = chained
         cols = []
         for mode in renderers:
             cols.append(f"{best[mode, 'cpu']:6.2f} ({best[mode, 'wall']:4.2f})")
         ratio_cpu = best["multiple_scattering", "cpu"] / best["single_scattering", "cpu"]
         ratio_wall = best["multiple_scattering", "wall"] / best["single_scattering", "wall"]
+        before_cpu = best["multiple_scattering", "cpu"] / best["single, 1 path/lane", "cpu"]
+        before_wall = best["multiple_scattering", "wall"] / best["single, 1 path/lane", "wall"]
         lv = level["multiple_scattering"] / level["single_scattering"]
         print(
             f"{f't {t}, mu {mu:g}':20s} {cols[0]:>13s} {cols[1]:>13s} {ratio_cpu:4.2f} ({ratio_wall:4.2f}) {lv:24.3f}"
+            f" {cols[2]:>22s} {before_cpu:4.2f} ({before_wall:4.2f})"
         )
     ratio = {
-        clock: total["multiple_scattering", clock] / total["single_scattering", clock] for clock in ("cpu", "wall")
+        (ref, clock): total["multiple_scattering", clock] / total[ref, clock]
+        for ref in ("single_scattering", "single, 1 path/lane")
+        for clock in ("cpu", "wall")
     }
     print(
-        f"   cost ratio over these sets (multiple / single scattering interfaces): {ratio['cpu']:.2f} in CPU time "
-        f"({ratio['wall']:.2f} in wall time)"
+        "   cost ratio over these sets (multiple / single scattering interfaces, same tracer): "
+        f"{ratio['single_scattering', 'cpu']:.2f} in CPU time ({ratio['single_scattering', 'wall']:.2f} in wall time)"
+    )
+    print(
+        "   cost ratio over these sets (multiple scattering / single scattering with one path per lane, the tracer "
+        f"before it chained paths): {ratio['single, 1 path/lane', 'cpu']:.2f} in CPU time "
+        f"({ratio['single, 1 path/lane', 'wall']:.2f} in wall time)"
     )
 
 
