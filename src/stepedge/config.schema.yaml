@@ -310,6 +310,19 @@ properties:
           pixels: {description: Pixels across the edge in one record., type: integer, minimum: 2, default: 200}
           width_mm: {description: Width of the record across the edge in mm (centred on the edge)., type: number, exclusiveMinimum: 0, default: 10.0}
           height_mm: {description: Length along the edge over which a pixel integrates, in mm., type: number, exclusiveMinimum: 0, default: 10.0}
+      uncertainty:
+        description: "The setup's uncertainty budget: the standard deviation of each setup parameter that the fit takes as known. The dictionary stores every record's derivative with respect to each parameter whose sd is not 0 (the reflector albedos' always), rendered with the record's own path set; the fit adds each one to every channel's interval statistic as a low-rank covariance (derivative times sd) beside the Monte Carlo term. A parameter with sd 0 is exact and costs no render."
+        type: object
+        default: {}
+        additionalProperties: false
+        properties:
+          thickness_mm: {description: "Standard deviation of each sample's thickness in mm (a micrometer's 0.01 by default); each sample's thickness is its own parameter, independent of the others. A sample sheet's thickness_sd_mm column, where given, replaces it for that sample. Its derivative costs two path sets per record's set.", type: number, minimum: 0, default: 0.01}
+          gel_thickness_mm: {description: "Standard deviation of the gel layers' thickness in mm (both layers move together); its derivative costs two path sets per set.", type: number, minimum: 0, default: 0.0}
+          gel_ior: {description: Standard deviation of the gel's refractive index; its derivative costs two path sets per set., type: number, minimum: 0, default: 0.0}
+          sample_ior: {description: Standard deviation of the sample's refractive index; its derivative costs two path sets per set., type: number, minimum: 0, default: 0.0}
+          sample_roughness: {description: "Standard deviation of the sample surfaces' GGX roughness; its derivative costs two path sets per set (a one-sided difference at roughness 0).", type: number, minimum: 0, default: 0.0}
+          reflector_white_albedo: {description: "Standard deviation of the white reflector albedo, one number for every band or one per band; null (the default) takes the calibration's standard error of the albedo it measured (albedo_source calibration) and 0 otherwise. Its derivative comes from the records' own paths at no render cost.", type: [number, array, "null"], minimum: 0, items: {type: number, minimum: 0}, default: null}
+          reflector_black_albedo: {description: "Standard deviation of the black reflector albedo, as reflector_white_albedo.", type: [number, array, "null"], minimum: 0, items: {type: number, minimum: 0}, default: null}
       lateral_extent_mm:
         description: Half-width of the (laterally infinite) layers in the scene, in mm.
         type: number

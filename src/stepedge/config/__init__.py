@@ -46,6 +46,7 @@ from stepedge.config.setup import (
     ReflectorAlbedos,
     SampleSurface,
     Setup,
+    SetupUncertainty,
 )
 from stepedge.config.studies import (
     ROBUSTNESS_LAYOUTS,
@@ -74,6 +75,7 @@ __all__ = [
     "Illumination",
     "RecordGeometry",
     "Setup",
+    "SetupUncertainty",
     "Grid",
     "RenderSettings",
     "CalibrationSettings",

@@ -21,6 +21,8 @@ __all__ = [
     "ReflectorAlbedos",
     "Illumination",
     "RecordGeometry",
+    "SetupUncertainty",
+    "GEOMETRIC_PARAMETERS",
     "Setup",
     "RING_RESOLUTION_DEG",
 ]
@@ -162,6 +164,58 @@ class RecordGeometry:
         return np.linspace(-self.width_mm / 2, self.width_mm / 2, self.pixels + 1)
 
 
+#: The geometric setup parameters of the uncertainty budget (config ``setup.uncertainty``), each a
+#: record derivative rendered by central differences on the records' own seeds; the reflector albedos'
+#: come free from the same paths (:mod:`stepedge.render.fastpath`).
+GEOMETRIC_PARAMETERS = ("thickness", "gel_thickness", "gel_ior", "sample_ior", "sample_roughness")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SetupUncertainty:
+    """Standard deviations of the setup parameters the fit takes as known (config
+    ``setup.uncertainty``): the sample thickness (per sample; mm), the gel thickness (mm), the gel's and
+    the sample's refractive index, the sample's roughness, and the reflector albedos (a number for
+    every band, one per band, or None: the calibration's standard error)."""
+
+    thickness_mm: float
+    gel_thickness_mm: float
+    gel_ior: float
+    sample_ior: float
+    sample_roughness: float
+    reflector_white_albedo: object
+    reflector_black_albedo: object
+
+    def geometric_sd(self) -> dict[str, float]:
+        """The sd of every geometric parameter (:data:`GEOMETRIC_PARAMETERS`), in that order."""
+        return {
+            "thickness": self.thickness_mm,
+            "gel_thickness": self.gel_thickness_mm,
+            "gel_ior": self.gel_ior,
+            "sample_ior": self.sample_ior,
+            "sample_roughness": self.sample_roughness,
+        }
+
+    def rendered_geometric(self) -> tuple[str, ...]:
+        """The geometric parameters whose derivatives the dictionary renders (sd not 0)."""
+        return tuple(k for k, v in self.geometric_sd().items() if v > 0)
+
+    def albedo_sd(self, colour: str, n_bands: int, calibration_stderr: tuple[float, ...] | None) -> tuple[float, ...]:
+        """The sd of the ``colour`` ("white" or "black") albedo per band: as given, else the
+        calibration's standard error, else 0."""
+        given = self.reflector_white_albedo if colour == "white" else self.reflector_black_albedo
+        key = f"setup.uncertainty.reflector_{colour}_albedo"
+        if given is None:
+            if calibration_stderr is None:
+                return (0.0,) * n_bands
+            given = list(calibration_stderr)
+        if isinstance(given, (int, float)):
+            return (float(given),) * n_bands
+        values = tuple(float(v) for v in given)
+        if len(values) != n_bands:
+            raise ValueError(f"{key}: {len(values)} values for {n_bands} bands ({list(values)})")
+        return values
+
+
 @dataclass(frozen=True, kw_only=True)
 class Setup(Section):
     """The virtual measurement stack (paper Sect. 4.1 and 5.1), lengths in mm."""
@@ -173,6 +227,7 @@ class Setup(Section):
     reflector: Reflector
     illumination: Illumination
     record: RecordGeometry
+    uncertainty: SetupUncertainty
     lateral_extent_mm: float
     #: how a rough interface scatters: "multiple_scattering" (energy-conserving) or "single_scattering"
     interfaces: str

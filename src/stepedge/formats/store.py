@@ -36,6 +36,7 @@ __all__ = [
     "Dictionary",
     "CODECS",
     "ARRAYS",
+    "DERIVATIVES",
     "write_shard",
     "read_shard",
     "write_store",
@@ -58,6 +59,10 @@ COORDINATE_UNITS = {
 
 #: The arrays of a store: records and their standard errors, dropped samples, the coordinates.
 ARRAYS = ("records", "stderr", "error_cov", "nan_samples", *DIMENSIONS)
+
+#: The records' derivatives with respect to the setup parameters (t, g, mu, alpha, parameter, channel,
+#: pixel), in a store whose ``derivative_parameters`` attribute names them.
+DERIVATIVES = "derivatives"
 
 
 #: How every array of the store is encoded: the checksum comes last, so it covers the bytes as stored.
@@ -90,6 +95,8 @@ class Dictionary:
     channels: tuple[str, ...]
     digest: str
     attrs: dict[str, Any]
+    derivatives: np.ndarray | None = None
+    derivative_parameters: tuple[str, ...] = ()
 
 
 def write_shard(path: str | Path, shard: ShardRecords, *, digest: str) -> None:
@@ -104,20 +111,29 @@ def write_shard(path: str | Path, shard: ShardRecords, *, digest: str) -> None:
             error_cov=shard.error_cov,
             nan_samples=shard.nan_samples,
             variant=np.array(shard.variant),
+            **({} if shard.derivatives is None else {"derivatives": shard.derivatives}),
         )
         fh.flush()
         os.fsync(fh.fileno())
 
 
 def read_shard(
-    path: str | Path, *, digest: str, start: int, stop: int, n_pixels: int, n_channels: int = 3
+    path: str | Path,
+    *,
+    digest: str,
+    start: int,
+    stop: int,
+    n_pixels: int,
+    n_channels: int = 3,
+    n_derivatives: int = 0,
 ) -> ShardRecords:
-    """Read and check one shard file (``n_channels`` bands); raise :class:`DictionaryError` naming the file
-    and the problem."""
+    """Read and check one shard file (``n_channels`` bands, ``n_derivatives`` setup derivatives); raise
+    :class:`DictionaryError` naming the file and the problem."""
     path = Path(path)
+    keys = ("digest", "flat_index", "mean", "stderr", "error_cov", "nan_samples", "variant")
     try:
         with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
-            data = {k: z[k] for k in ("digest", "flat_index", "mean", "stderr", "error_cov", "nan_samples", "variant")}
+            data = {k: z[k] for k in keys + (("derivatives",) if n_derivatives else ())}
     except FileNotFoundError:
         raise DictionaryError(f"{path}: shard file missing") from None
     except (zipfile.BadZipFile, OSError, ValueError, KeyError, EOFError) as exc:
@@ -136,7 +152,12 @@ def read_shard(
         raise DictionaryError(
             f"{path}: shard's error_cov has shape {data['error_cov'].shape}, expected {(stop - start, n_channels, 3)}"
         )
-    if not all(np.isfinite(data[k]).all() for k in ("mean", "stderr", "error_cov")):
+    want = (stop - start, n_derivatives, n_channels, n_pixels)
+    if n_derivatives and data["derivatives"].shape != want:
+        raise DictionaryError(f"{path}: shard's derivatives have shape {data['derivatives'].shape}, expected {want}")
+    if not all(
+        np.isfinite(data[k]).all() for k in ("mean", "stderr", "error_cov") + (("derivatives",) * bool(n_derivatives))
+    ):
         raise DictionaryError(f"{path}: shard holds non-finite values")
     return ShardRecords(
         flat_index=data["flat_index"],
@@ -145,6 +166,7 @@ def read_shard(
         error_cov=data["error_cov"],
         nan_samples=data["nan_samples"],
         variant=str(data["variant"]),
+        derivatives=data.get("derivatives"),
     )
 
 
@@ -157,13 +179,17 @@ def write_store(
     nan_samples: np.ndarray,
     coordinates: Mapping[str, np.ndarray],
     attrs: Mapping[str, Any],
+    derivatives: np.ndarray | None = None,
+    derivative_parameters: tuple[str, ...] = (),
 ) -> None:
     """Write the chunked Zarr v3 dictionary atomically: ``records``/``stderr`` (t, g, mu, alpha, channel,
     pixel) in float32, chunked by (t, g), ``error_cov`` (t, g, mu, alpha, channel, 3; the records'
     error along ``[1, s]``, :mod:`stepedge.render.mc_error`), ``nan_samples`` (t, g, mu, alpha), the coordinate
     arrays of :data:`stepedge.render.dictionary.DIMENSIONS` with their units, every chunk with a CRC32C
     (:data:`CODECS`) and written even when it holds only the fill value, and ``attrs`` with the
-    integrity manifest (:func:`store_manifest`) and ``complete: true`` last."""
+    integrity manifest (:func:`store_manifest`) and ``complete: true`` last. ``derivatives`` (t, g, mu,
+    alpha, parameter, channel, pixel), where given, are the records' derivatives with respect to the
+    setup parameters ``derivative_parameters`` (:data:`DERIVATIVES`, chunked by (t, g) as the records)."""
     import zarr
 
     shape = records.shape
@@ -196,6 +222,24 @@ def write_store(
         )
         a[...] = error_cov
         a.attrs["coefficients"] = ["var c0", "cov(c0, c1)", "var c1"]
+        if derivatives is not None:
+            if derivatives.shape != (*shape[:4], len(derivative_parameters), *shape[4:]):
+                raise ValueError(
+                    f"derivatives have shape {derivatives.shape} for {len(derivative_parameters)} parameters"
+                )
+            a = root.create_array(
+                DERIVATIVES,
+                shape=derivatives.shape,
+                dtype="float32",
+                chunks=(1, 1, *derivatives.shape[2:]),
+                dimension_names=(*DIMENSIONS[:4], "parameter", *DIMENSIONS[4:]),
+                fill_value=np.nan,
+                config=every_chunk,
+                **codecs,
+            )
+            a[...] = derivatives
+            a.attrs["parameters"] = list(derivative_parameters)
+            a.attrs["units"] = "reflectance factor per unit of the parameter (thickness, gel_thickness: per mm)"
         a = root.create_array(
             "nan_samples",
             shape=shape[:4],
@@ -221,6 +265,7 @@ def write_store(
             c[...] = values
             c.attrs["units"] = COORDINATE_UNITS[dim]
         root.attrs.update(dict(attrs))
+        root.attrs["derivative_parameters"] = list(derivative_parameters) if derivatives is not None else []
         files = store_manifest(tmp)
         root.attrs["integrity"] = {"algorithm": "sha256", "codecs": CODECS, "files": files}
         root.attrs["content_sha256"] = _manifest_digest(files)
@@ -232,7 +277,7 @@ def store_manifest(path: str | Path) -> dict[str, str]:
     the store; the root's ``zarr.json`` (which holds the manifest) and foreign files are left out."""
     path = Path(path)
     out: dict[str, str] = {}
-    for name in ARRAYS:
+    for name in (*ARRAYS, DERIVATIVES):
         base = path / name
         if not base.is_dir():
             continue
@@ -298,7 +343,7 @@ def verify_store(path: str | Path) -> dict[str, Any]:
             bad.append(f"{_describe(rel)}: missing")
         elif file_sha256(f) != want:
             bad.append(f"{_describe(rel)}: its bytes differ from those written (SHA-256 mismatch)")
-    for name in ARRAYS:
+    for name in ARRAYS + ((DERIVATIVES,) if attrs.get("derivative_parameters") else ()):
         if f"{name}/zarr.json" not in files:
             bad.append(f"array {name}: not in the integrity manifest")
     if bad:
@@ -368,4 +413,6 @@ def open_dictionary(path: str | Path, expected_digest: str | None = None) -> Dic
         channels=tuple(attrs["channels"]),
         digest=digest,
         attrs=dict(root.attrs),
+        derivatives=_read_array(path, root, DERIVATIVES) if attrs.get("derivative_parameters") else None,
+        derivative_parameters=tuple(attrs.get("derivative_parameters") or ()),
     )

@@ -13,7 +13,13 @@ from stepedge.formats.store import DictionaryError, open_dictionary, read_shard,
 from stepedge.pipeline.common import effective_config
 from stepedge.plots.common import save_figure
 from stepedge.plots.dictionary import figure_dictionary_subset
-from stepedge.render.dictionary import channel_names, config_shard_ranges, setup_digest, store_attributes
+from stepedge.render.dictionary import (
+    channel_names,
+    config_shard_ranges,
+    derivative_parameters,
+    setup_digest,
+    store_attributes,
+)
 
 if TYPE_CHECKING:
     from stepedge.pipeline.stage import Rule
@@ -43,11 +49,17 @@ def assemble_store(config: Config, shard_paths: Sequence[str | Path], store_path
     flat_stderr = stderr.reshape(-1, n_ch, n_pix)
     flat_cov = error_cov.reshape(-1, n_ch, 3)
     flat_nan = nan_samples.reshape(-1)
+    params = derivative_parameters(config)
+    n_d = len(params)
+    derivs = np.full((*shape, n_d, n_ch, n_pix), np.nan, np.float32) if n_d else None
+    flat_derivs = None if derivs is None else derivs.reshape(-1, n_d, n_ch, n_pix)
     digest = setup_digest(config)
     bad: list[str] = []
     for (start, stop), p in zip(ranges, shard_paths):
         try:
-            shard = read_shard(p, digest=digest, start=start, stop=stop, n_pixels=n_pix, n_channels=n_ch)
+            shard = read_shard(
+                p, digest=digest, start=start, stop=stop, n_pixels=n_pix, n_channels=n_ch, n_derivatives=n_d
+            )
         except DictionaryError as exc:
             bad.append(str(exc))
             Path(p).unlink(missing_ok=True)  # our own intermediate: removed so that a rerun re-renders it
@@ -56,6 +68,8 @@ def assemble_store(config: Config, shard_paths: Sequence[str | Path], store_path
         flat_stderr[start:stop] = shard.stderr
         flat_cov[start:stop] = shard.error_cov
         flat_nan[start:stop] = shard.nan_samples
+        if flat_derivs is not None:
+            flat_derivs[start:stop] = shard.derivatives
     if bad:
         raise DictionaryError(
             f"{len(bad)} bad shard file(s), removed (rerun the workflow to re-render them): " + "\n  ".join(bad)
@@ -76,6 +90,8 @@ def assemble_store(config: Config, shard_paths: Sequence[str | Path], store_path
         nan_samples=nan_samples,
         coordinates=coordinates,
         attrs=store_attributes(config),
+        derivatives=derivs,
+        derivative_parameters=params,
     )
 
 

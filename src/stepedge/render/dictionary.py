@@ -31,7 +31,7 @@ from stepedge.io import import_closure, source_hash
 from stepedge.medium import GridPoint
 from stepedge.progress import Progress
 from stepedge.provenance import json_sha256
-from stepedge.render.fastpath import FastRenderer, events_per_path
+from stepedge.render.fastpath import ALBEDO_PARAMETERS, DERIVATIVE_STEPS, FastRenderer, events_per_path
 from stepedge.render.scene import KernelCensus
 from stepedge.render.volpath import RecordRenderer
 from stepedge.seeds import record_seed, set_seed
@@ -52,6 +52,8 @@ __all__ = [
     "setup_digest",
     "store_attributes",
     "render_shard",
+    "derivative_parameters",
+    "derivative_steps",
 ]
 
 log = logging.getLogger(__name__)
@@ -69,7 +71,9 @@ class ShardRecords:
     """The records of one shard: ``mean`` and ``stderr`` (record, channel, pixel) reflectance factors,
     ``error_cov`` (record, channel, 3) the covariance of their error along ``[1, s]``
     (:mod:`stepedge.render.mc_error`; zero for volpath, whose pixels are independent), ``nan_samples`` per
-    record (dropped non-finite samples or paths), the Mitsuba variant used."""
+    record (dropped non-finite samples or paths), the Mitsuba variant used; ``derivatives`` (record,
+    parameter, channel, pixel) the records' derivatives with respect to :func:`derivative_parameters`
+    (None when there are none)."""
 
     flat_index: np.ndarray
     mean: np.ndarray
@@ -77,6 +81,21 @@ class ShardRecords:
     error_cov: np.ndarray
     nan_samples: np.ndarray
     variant: str
+    derivatives: np.ndarray | None = None
+
+
+def derivative_parameters(config: Config) -> tuple[str, ...]:
+    """The setup parameters whose record derivatives the dictionary stores (config ``setup.uncertainty``):
+    with the fast renderer the reflector albedos' (free) and every geometric parameter's with an sd
+    not 0; stock volpath renders none."""
+    if config.render.integrator != "fast":
+        return ()
+    return ALBEDO_PARAMETERS + config.setup.uncertainty.rendered_geometric()
+
+
+def derivative_steps(config: Config) -> dict[str, float]:
+    """The central-difference step of each stored derivative (:data:`stepedge.render.fastpath.DERIVATIVE_STEPS`)."""
+    return {k: DERIVATIVE_STEPS[k] for k in derivative_parameters(config)}
 
 
 def channel_names(config: Config) -> tuple[str, ...]:
@@ -136,6 +155,8 @@ def provenance(config: Config) -> dict[str, Any]:
     wavelengths) when they are not the camera's default R, G, B, so that a store names its channels
     rightly (the default adds nothing: an RGB store's provenance is what it was before bands)."""
     setup = dataclasses.asdict(config.setup)
+    # the sds weigh the derivatives in the fit; only which derivatives are rendered determines the store
+    del setup["uncertainty"]
     setup["reflector"] = {PROVENANCE_REFLECTOR_KEYS.get(k, k): v for k, v in setup["reflector"].items()}
     out = {
         "setup": setup,
@@ -149,6 +170,8 @@ def provenance(config: Config) -> dict[str, Any]:
         "versions": software_versions(),
         "code": code_digest(),
     }
+    if derivative_parameters(config):
+        out["derivatives"] = {"parameters": list(derivative_parameters(config)), "steps": derivative_steps(config)}
     # the albedos in both meanings: what was given (measured in air, or the base) and the base rendered
     out["reflector_albedos"] = config.reflector_albedos.as_dict()
     if channel_names(config) != DEFAULT_BANDS or any(b.wavelength_nm is not None for b in config.bands):
@@ -191,15 +214,19 @@ class _ShardArrays:
     stderr: np.ndarray
     error_cov: np.ndarray
     nan_samples: np.ndarray
+    derivatives: np.ndarray | None
 
     @classmethod
-    def empty(cls, n_records: int, n_bands: int, n_pixels: int) -> _ShardArrays:
+    def empty(cls, n_records: int, n_bands: int, n_pixels: int, n_derivatives: int = 0) -> _ShardArrays:
         mean = np.empty((n_records, n_bands, n_pixels), np.float32)
         return cls(
             mean=mean,
             stderr=np.empty_like(mean),
             error_cov=np.zeros((n_records, n_bands, 3), np.float32),
             nan_samples=np.empty(n_records, np.int64),
+            derivatives=(
+                np.empty((n_records, n_derivatives, n_bands, n_pixels), np.float32) if n_derivatives else None
+            ),
         )
 
 
@@ -207,7 +234,7 @@ def _render_fast(config: Config, shard_index: int, start: int, stop: int, out: _
     """Fill ``out`` with the fast renderer: one path set per (t, g, mu), its whole alpha axis at once."""
     r = config.render
     census = KernelCensus().start(r.variant)
-    renderer = FastRenderer(config.setup, r, config.grid.alpha)
+    renderer = FastRenderer(config.setup, r, config.grid.alpha, derivative_parameters(config))
     n_alpha = len(config.grid.alpha)
     firsts = list(range(0, stop - start, n_alpha))
     points = [grid_point(config.grid, start + i) for i in firsts]
@@ -229,6 +256,8 @@ def _render_fast(config: Config, shard_index: int, start: int, stop: int, out: _
         out.mean[i : i + n_alpha], out.stderr[i : i + n_alpha] = res.mean, res.stderr
         out.error_cov[i : i + n_alpha] = res.error_cov
         out.nan_samples[i : i + n_alpha] = res.nan_paths
+        if out.derivatives is not None:
+            out.derivatives[i : i + n_alpha] = res.derivatives
         progress.step(f"(t {p.t_mm:g} mm, g {p.g:g}, mu {p.mu_per_mm:g}/mm)", res.paths, time.perf_counter() - t_set)
         census.take()
     return renderer, census
@@ -287,7 +316,8 @@ def render_shard(config: Config, shard_index: int) -> ShardRecords:
     if not 0 <= shard_index < len(ranges):
         raise IndexError(f"shard {shard_index} does not exist: the grid has {len(ranges)} shards")
     start, stop = ranges[shard_index]
-    out = _ShardArrays.empty(stop - start, len(config.bands), config.setup.record.pixels)
+    n_deriv = len(derivative_parameters(config))
+    out = _ShardArrays.empty(stop - start, len(config.bands), config.setup.record.pixels, n_deriv)
     t0 = time.perf_counter()
     render = _render_fast if config.render.integrator == "fast" else _render_volpath
     renderer, census = render(config, shard_index, start, stop, out)
@@ -299,4 +329,5 @@ def render_shard(config: Config, shard_index: int) -> ShardRecords:
         error_cov=out.error_cov,
         nan_samples=out.nan_samples,
         variant=str(renderer.variant),
+        derivatives=out.derivatives,
     )

@@ -63,6 +63,7 @@ of ``render.paths_per_set / render.passes`` paths, each with its own seed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -79,7 +80,59 @@ from stepedge.render.scene import interface_bsdf, light_dict, medium_dict, refle
 from stepedge.render.setup import Interface, stack_interfaces, white_reference
 from stepedge.seeds import pass_seed
 
-__all__ = ["FastPathError", "PathSet", "SetResult", "FastTracer", "FastRenderer", "accumulate", "events_per_path"]
+__all__ = [
+    "FastPathError",
+    "PathSet",
+    "SetResult",
+    "FastTracer",
+    "FastRenderer",
+    "accumulate",
+    "events_per_path",
+    "ALBEDO_PARAMETERS",
+    "DERIVATIVE_STEPS",
+    "perturbed_setup",
+]
+
+#: The reflector albedo derivatives, free from every path set: channel c's is with respect to band c's albedo.
+ALBEDO_PARAMETERS = ("reflector_white", "reflector_black")
+
+#: The step of each derivative's central difference (``thickness`` and ``gel_thickness`` in mm); the
+#: records are polynomials in the albedos, so their central difference is exact up to rounding and
+#: terms of order step**2.
+DERIVATIVE_STEPS = {
+    "reflector_white": 1e-3,
+    "reflector_black": 1e-3,
+    "thickness": 5e-3,
+    "gel_thickness": 5e-3,
+    "gel_ior": 1e-2,
+    "sample_ior": 1e-2,
+    "sample_roughness": 1e-2,
+}
+
+
+def perturbed_setup(setup: Setup, name: str, delta: float) -> Setup:
+    """The stack with the geometric parameter ``name`` (not ``thickness``, a grid axis) moved by ``delta``."""
+    if name == "gel_thickness":
+        return dataclasses.replace(
+            setup, gel=dataclasses.replace(setup.gel, thickness_mm=setup.gel.thickness_mm + delta)
+        )
+    if name == "gel_ior":
+        return dataclasses.replace(setup, gel=dataclasses.replace(setup.gel, ior=setup.gel.ior + delta))
+    if name == "sample_ior":
+        return dataclasses.replace(setup, sample=dataclasses.replace(setup.sample, ior=setup.sample.ior + delta))
+    if name == "sample_roughness":
+        rough = setup.sample.roughness + delta
+        return dataclasses.replace(setup, sample=dataclasses.replace(setup.sample, roughness=rough))
+    raise ValueError(f"no geometric setup parameter {name!r}")
+
+
+def difference_sides(setup: Setup, name: str) -> tuple[float, float]:
+    """The (minus, plus) offsets of ``name``'s difference: central, but one-sided (0, step) at a
+    roughness below its step (a roughness cannot be negative)."""
+    h = DERIVATIVE_STEPS[name]
+    if name == "sample_roughness" and setup.sample.roughness < h:
+        return 0.0, h
+    return -h, h
 
 
 #: The interfaces a tracer's stack has for a sample thickness (mm), bottom to top
@@ -124,6 +177,8 @@ class SetResult:
     error_cov: np.ndarray
     paths: int
     nan_paths: int
+    derivatives: np.ndarray | None = None
+    derivatives_stderr: np.ndarray | None = None
 
 
 def _grey(mi: Any, value: Any) -> Any:
@@ -464,17 +519,86 @@ def accumulate(
 
 
 class FastRenderer:
-    """Renders whole alpha axes of records for (t, g, mu) path sets, in ``render.passes`` batches."""
+    """Renders whole alpha axes of records for (t, g, mu) path sets, in ``render.passes`` batches.
 
-    def __init__(self, setup: Setup, settings: RenderSettings, alphas: Sequence[float]) -> None:
+    ``derivatives`` names the setup parameters whose record derivatives each set also yields
+    (alpha, parameter, channel, pixel), every one from the same pass seeds as the records (common
+    random numbers): the reflector albedos' (:data:`ALBEDO_PARAMETERS`) from the records' own paths,
+    accumulated with every band's albedo moved by +-step; a geometric one's from two more traces per
+    pass, at the parameter moved by +-step (:data:`DERIVATIVE_STEPS`, :func:`difference_sides`). The
+    records themselves are what they are without derivatives, byte for byte."""
+
+    def __init__(
+        self, setup: Setup, settings: RenderSettings, alphas: Sequence[float], derivatives: Sequence[str] = ()
+    ) -> None:
         self.tracer = FastTracer(setup, settings)
         self.setup = setup
         self.settings = settings
         self.alphas = tuple(float(a) for a in alphas)
         self.variant = self.tracer.variant
+        self.derivatives = tuple(derivatives)
+        unknown = [d for d in self.derivatives if d not in DERIVATIVE_STEPS]
+        if unknown:
+            raise ValueError(f"no record derivative for setup parameter(s) {unknown}")
+        self._sides: dict[str, tuple[float, float]] = {}
+        self._tracers: dict[str, tuple[FastTracer | None, FastTracer | None]] = {}
+        for name in self.derivatives:
+            if name in ALBEDO_PARAMETERS:
+                continue
+            if name == "thickness":
+                self._sides[name] = (-DERIVATIVE_STEPS[name], DERIVATIVE_STEPS[name])
+                continue
+            lo, hi = difference_sides(setup, name)
+            self._sides[name] = (lo, hi)
+            self._tracers[name] = tuple(
+                None if d == 0.0 else FastTracer(perturbed_setup(setup, name, d), settings) for d in (lo, hi)
+            )
+
+    def _accumulate(self, ps: PathSet, white: np.ndarray, black: np.ndarray) -> np.ndarray:
+        rec = self.setup.record
+        return accumulate(ps, self.alphas, black, white, rec.pixels, rec.width_mm)
+
+    def _pass_derivatives(
+        self, ps: PathSet, mean: np.ndarray, seed: int, per_pass: int, t_mm: float, g: float, mu_per_mm: float
+    ) -> np.ndarray:
+        """One pass's derivatives (alpha, parameter, channel, pixel) of the records ``mean`` of ``ps``."""
+        refl = self.setup.reflector
+        white = np.asarray(refl.white_albedo, np.float64)
+        black = np.asarray(refl.black_albedo, np.float64)
+        out = np.empty((mean.shape[0], len(self.derivatives), *mean.shape[1:]))
+        alpha_max = max(self.alphas)
+        for i, name in enumerate(self.derivatives):
+            if name in ALBEDO_PARAMETERS:
+                h = DERIVATIVE_STEPS[name]
+                if name == "reflector_white":
+                    up, down = self._accumulate(ps, white + h, black), self._accumulate(ps, white - h, black)
+                else:
+                    up, down = self._accumulate(ps, white, black + h), self._accumulate(ps, white, black - h)
+                out[:, i] = (up - down) / (2.0 * h)
+                continue
+            lo, hi = self._sides[name]
+            sides = []
+            for k, d in enumerate((lo, hi)):
+                if d == 0.0:
+                    sides.append(mean)
+                    continue
+                if name == "thickness":
+                    hits = self.tracer._hits_per_lane  # the records' tracer sizes its hit buffer by its last trace
+                    self.tracer.update(t_mm=t_mm + d, g=g, mu_per_mm=mu_per_mm)
+                    side = self.tracer.trace(seed, per_pass, alpha_max)
+                    self.tracer.update(t_mm=t_mm, g=g, mu_per_mm=mu_per_mm)
+                    self.tracer._hits_per_lane = hits
+                else:
+                    tracer = self._tracers[name][k]
+                    tracer.update(t_mm=t_mm, g=g, mu_per_mm=mu_per_mm)
+                    side = tracer.trace(seed, per_pass, alpha_max)
+                sides.append(self._accumulate(side, white, black))
+            out[:, i] = (sides[1] - sides[0]) / (hi - lo)
+        return out
 
     def render_set(self, *, t_mm: float, g: float, mu_per_mm: float, seed: int) -> SetResult:
-        """The records of one path set: every alpha of the renderer's axis at (t_mm, g, mu_per_mm)."""
+        """The records of one path set: every alpha of the renderer's axis at (t_mm, g, mu_per_mm), with
+        their derivatives (``derivatives``: the mean over the passes, and its standard error)."""
         s = self.settings
         passes = int(s.passes)
         per_pass = int(s.paths_per_set) // passes
@@ -482,12 +606,28 @@ class FastRenderer:
         rec = self.setup.record
         refl = self.setup.reflector
         means = []
+        derivs = []
         paths = nan_paths = 0
         for p in range(passes):
             ps = self.tracer.trace(pass_seed(seed, p), per_pass, max(self.alphas))
             means.append(accumulate(ps, self.alphas, refl.black_albedo, refl.white_albedo, rec.pixels, rec.width_mm))
+            if self.derivatives:
+                derivs.append(self._pass_derivatives(ps, means[-1], pass_seed(seed, p), per_pass, t_mm, g, mu_per_mm))
             paths += ps.n_paths
             nan_paths += ps.nan_paths
         m = np.stack(means)
         mean, stderr, error_cov = pass_statistics(m)
-        return SetResult(mean=mean, stderr=stderr, error_cov=error_cov, paths=paths, nan_paths=nan_paths)
+        d = d_se = None
+        if derivs:
+            dm = np.stack(derivs)
+            d = dm.mean(axis=0)
+            d_se = dm.std(axis=0, ddof=1) / math.sqrt(passes) if passes > 1 else np.full_like(d, np.nan)
+        return SetResult(
+            mean=mean,
+            stderr=stderr,
+            error_cov=error_cov,
+            paths=paths,
+            nan_paths=nan_paths,
+            derivatives=d,
+            derivatives_stderr=d_se,
+        )
