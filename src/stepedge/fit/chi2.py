@@ -32,6 +32,7 @@ accurate at a fraction of a grid step.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -70,7 +71,10 @@ class ChannelData:
 
     ``a`` (n_t, px) the measured profiles at the sample thicknesses ``t_idx`` (dictionary indices),
     ``weights`` (n_t, px) ``1 / (gamma^2 sigma^2 + rho)``, with ``rho`` the residual Monte Carlo variance
-    of the reference record; ``dof`` the number of pixels less the free parameters.
+    of the reference record; ``dof`` the number of pixels less the free parameters. ``budget`` (n_t, k,
+    px) the setup's uncertainty budget, one column per uncertain parameter (its record derivative at
+    the reference record times its sd, over the stacked thicknesses), named by ``budget_names``;
+    ``noise_var`` (n_t, px) the measurement's part of the diagonal, ``gamma^2 sigma^2``.
     """
 
     channel_index: int
@@ -79,6 +83,28 @@ class ChannelData:
     weights: np.ndarray
     gamma: float
     cells: dict = field(default_factory=dict, repr=False)
+    budget: np.ndarray | None = field(default=None, repr=False)
+    budget_names: tuple[str, ...] = ()
+    noise_var: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def has_budget(self) -> bool:
+        """Whether the setup's uncertainty budget adds columns to the statistic's covariance."""
+        return self.budget is not None and self.budget.shape[1] > 0
+
+    @property
+    def weighted_budget(self) -> np.ndarray:
+        """``W_t u_t`` for every budget column (n_t, k, px)."""
+        if "wu" not in self.cells:
+            self.cells["wu"] = self.budget * self.weights[:, None, :]
+        return self.cells["wu"]
+
+    @property
+    def budget_gram(self) -> np.ndarray:
+        """``U^T W U`` over the stacked thicknesses (k, k)."""
+        if "uwu" not in self.cells:
+            self.cells["uwu"] = np.einsum("tkp,tlp->kl", self.weighted_budget, self.budget)
+        return self.cells["uwu"]
 
 
 def dictionary_spread(prepared: PreparedDictionary, data: ChannelData, record: int) -> float:
@@ -89,7 +115,7 @@ def dictionary_spread(prepared: PreparedDictionary, data: ChannelData, record: i
     units of chi-square from their noise alone, and the threshold must allow for it (a record near the
     truth is otherwise excluded by its own noise, and the region is the noise's, not the data's)."""
     c, gam = data.channel_index, data.gamma
-    total = 0.0
+    parts = []
     for j, ti in enumerate(data.t_idx):
         w, a = data.weights[j], data.a[j]
         b = prepared.profiles[ti, c, record]
@@ -99,7 +125,24 @@ def dictionary_spread(prepared: PreparedDictionary, data: ChannelData, record: i
         m = (basis * w) @ basis.T
         y = (basis * w) @ res
         sigma = np.array([[v0, v01], [v01, v1]])
-        u = np.linalg.solve(np.eye(2) + m @ sigma, y)
+        parts.append((np.eye(2) + m @ sigma, y, sigma, basis))
+    v = None
+    if data.has_budget:
+        # the budget's coupling: C^-1 r = D^-1 (r - U v), v = (I + U^T D^-1 U)^-1 U^T D^-1 r
+        k = data.budget.shape[1]
+        q, p = np.zeros(k), np.eye(k) + data.budget_gram
+        for j, (kmat, y, sigma, basis) in enumerate(parts):
+            wu = data.weighted_budget[j]
+            x = basis @ wu.T  # (2, k)
+            res = gam * data.a[j] - prepared.profiles[data.t_idx[j], c, record]
+            t = sigma @ np.linalg.inv(kmat)
+            q += wu @ res - x.T @ t @ y
+            p -= x.T @ t @ x
+        v = np.linalg.solve(p, q)
+    total = 0.0
+    for j, (kmat, y, sigma, basis) in enumerate(parts):
+        rhs = y if v is None else y - (basis @ data.weighted_budget[j].T) @ v
+        u = np.linalg.solve(kmat, rhs)  # B^T C^-1 r
         total += 8.0 * float(u @ sigma @ u)
     return float(np.sqrt(total))
 
@@ -112,18 +155,36 @@ def channel_data(
     sigma: np.ndarray,
     gamma: float,
     reference: int,
+    thickness_sd_mm: Sequence[float] | None = None,
+    extra_budget: tuple[tuple[str, ...], np.ndarray] | None = None,
 ) -> ChannelData:
     """The measured channel (profiles and sigma at the sample thicknesses, (n_t, px)) with the
-    weights of the statistic, the residual Monte Carlo variance taken from record ``reference``."""
+    weights of the statistic, the residual Monte Carlo variance and the setup's uncertainty budget
+    (:meth:`stepedge.fit.search.PreparedDictionary.budget_columns`, each sample thickness's sd from
+    ``thickness_sd_mm``) taken at record ``reference``; ``extra_budget`` (names, columns (n_t, k, px))
+    adds columns of the caller's (gamma's)."""
     c = channel_index
     a = np.asarray(profiles, dtype=np.float64)
     var = (gamma * np.asarray(sigma, dtype=np.float64)) ** 2
+    noise_var = var
+    names, cols = prepared.budget_columns(t_idx, c, reference, thickness_sd_mm)
+    if extra_budget is not None and extra_budget[1].shape[1] > 0:
+        names, cols = names + tuple(extra_budget[0]), np.concatenate([cols, extra_budget[1]], axis=1)
     if prepared.stderr is not None:
         b = prepared.profiles[t_idx, c, reference]
         var = var + residual_variance(b, prepared.stderr[t_idx, c, reference], prepared.error_cov[t_idx, c, reference])
     if not np.all(var > 0):
         raise ValueError("the noise of a measured profile is zero somewhere: the interval statistic needs it")
-    return ChannelData(channel_index=c, t_idx=np.asarray(t_idx), a=a, weights=1.0 / var, gamma=float(gamma))
+    return ChannelData(
+        channel_index=c,
+        t_idx=np.asarray(t_idx),
+        a=a,
+        weights=1.0 / var,
+        gamma=float(gamma),
+        budget=cols,
+        budget_names=tuple(names),
+        noise_var=noise_var,
+    )
 
 
 def _woodbury(rwr, y0, y1, m00, m01, m11, v0, v01, v1):
@@ -140,10 +201,19 @@ def _woodbury(rwr, y0, y1, m00, m01, m11, v0, v01, v1):
 
 
 def _records_chi2(
-    data: ChannelData, j: int, profiles: np.ndarray, squared: np.ndarray, means: np.ndarray, error_cov: np.ndarray
+    data: ChannelData,
+    j: int,
+    profiles: np.ndarray,
+    squared: np.ndarray,
+    means: np.ndarray,
+    error_cov: np.ndarray,
+    budget: list | None = None,
 ) -> np.ndarray:
     """The statistic's part of thickness ``j`` for records ``profiles`` (n, px), with their squares,
-    pixel means and low-rank error coefficients (n, 3): three matrix-vector products."""
+    pixel means and low-rank error coefficients (n, 3): three matrix-vector products. With ``budget``
+    (a list ``[q, P]``, accumulated in place) the thickness's share of ``q = U^T D^-1 r`` (n, k) and
+    ``P = U^T D^-1 U - U^T W U`` (n, k, k), ``D`` the thickness's own covariance (one more product per
+    column)."""
     gam = data.gamma
     w, a = data.weights[j], data.a[j]
     aw = a * w
@@ -156,14 +226,61 @@ def _records_chi2(
     y1 = (gam * sab - sbb) - means * y0
     m01 = s1b - means * w1
     m11 = sbb - 2.0 * means * s1b + means * means * w1
-    return _woodbury(rwr, y0, y1, w1, m01, m11, error_cov[:, 0], error_cov[:, 1], error_cov[:, 2])
+    v0, v01, v1 = error_cov[:, 0], error_cov[:, 1], error_cov[:, 2]
+    if budget is not None:
+        wu = data.weighted_budget[j]  # (k, px)
+        bwu = profiles @ wu.T  # (n, k): b^T W u
+        s1u = wu.sum(axis=1)  # (k,)
+        x = np.stack([np.broadcast_to(s1u, bwu.shape), bwu - means[:, None] * s1u], axis=1)  # (n, 2, k)
+        tm = _sigma_kinv(w1, m01, m11, v0, v01, v1)  # (n, 2, 2)
+        y = np.stack([y0, y1], axis=1)
+        q = gam * (wu @ a) - bwu
+        budget[0] = budget[0] + q - np.einsum("nik,nij,nj->nk", x, tm, y)
+        budget[1] = budget[1] - np.einsum("nik,nij,njl->nkl", x, tm, x)
+    return _woodbury(rwr, y0, y1, w1, m01, m11, v0, v01, v1)
+
+
+def _sigma_kinv(m00, m01, m11, v0, v01, v1) -> np.ndarray:
+    """``Sigma (I + M Sigma)^-1`` (n, 2, 2) of the rank-2 Monte Carlo part (:func:`_woodbury`)."""
+    k00 = 1.0 + m00 * v0 + m01 * v01
+    k01 = m00 * v01 + m01 * v1
+    k10 = m01 * v0 + m11 * v01
+    k11 = 1.0 + m01 * v01 + m11 * v1
+    det = k00 * k11 - k01 * k10
+    i00, i01, i10, i11 = k11 / det, -k01 / det, -k10 / det, k00 / det
+    return np.stack(
+        [
+            np.stack([v0 * i00 + v01 * i10, v0 * i01 + v01 * i11], axis=-1),
+            np.stack([v01 * i00 + v1 * i10, v01 * i01 + v1 * i11], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def _budget_correction(data: ChannelData, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``q^T (I + P)^-1 q`` (n,) with ``P`` completed by ``U^T W U``: what the setup's budget takes off
+    the statistic of the thicknesses taken apart (Woodbury over the stacked residual)."""
+    k = q.shape[1]
+    full = np.eye(k) + data.budget_gram + p
+    z = np.linalg.solve(full, q[..., None])[..., 0]
+    return np.einsum("nk,nk->n", q, z)
+
+
+def _new_budget(data: ChannelData, n: int) -> list | None:
+    if not data.has_budget:
+        return None
+    k = data.budget.shape[1]
+    return [np.zeros((n, k)), np.zeros((n, k, k))]
 
 
 def grid_chi2(prepared: PreparedDictionary, data: ChannelData, records: np.ndarray | None = None) -> np.ndarray:
-    """The statistic at every record (or at ``records``): three matrix-vector products per thickness."""
+    """The statistic at every record (or at ``records``): three matrix-vector products per thickness,
+    and one more per column of the setup's budget, whose low-rank covariance couples the thicknesses
+    (Woodbury over the stacked residual)."""
     c = data.channel_index
     sel = slice(None) if records is None else np.asarray(records)
     total = 0.0
+    budget = _new_budget(data, prepared.n_record if records is None else np.asarray(records).size)
     for j, ti in enumerate(data.t_idx):
         total = total + _records_chi2(
             data,
@@ -172,7 +289,10 @@ def grid_chi2(prepared: PreparedDictionary, data: ChannelData, records: np.ndarr
             prepared.squared[ti, c][sel],
             prepared.means[ti, c][sel],
             prepared.error_cov[ti, c][sel],
+            budget,
         )
+    if budget is not None:
+        total = total - _budget_correction(data, *budget)
     return np.maximum(total, 0.0)
 
 
@@ -180,9 +300,13 @@ def profiles_chi2(data: ChannelData, profiles: np.ndarray, error_cov: np.ndarray
     """The statistic of arbitrary record profiles (n_t, n, px) at the channel's thicknesses, with their
     low-rank error coefficients (n_t, n, 3) (records changed after preparation, e.g. blurred)."""
     total = 0.0
+    budget = _new_budget(data, np.shape(profiles)[1])
     for j in range(len(data.t_idx)):
         p = np.asarray(profiles[j], dtype=np.float64)
-        total = total + _records_chi2(data, j, p, p * p, p.mean(axis=1), np.asarray(error_cov[j], dtype=np.float64))
+        cov = np.asarray(error_cov[j], dtype=np.float64)
+        total = total + _records_chi2(data, j, p, p * p, p.mean(axis=1), cov, budget)
+    if budget is not None:
+        total = total - _budget_correction(data, *budget)
     return np.maximum(total, 0.0)
 
 
@@ -345,6 +469,7 @@ def _chi2_interpolated(
         shape=(2 * s, prepared.n_record),
     )
     total = np.zeros(s)
+    budget = _new_budget(data, s)
     for j, ti in enumerate(data.t_idx):
         wt, a = data.weights[j], data.a[j]
         both = mix @ prepared.profiles[ti, c]
@@ -367,6 +492,14 @@ def _chi2_interpolated(
         sigma[:, :2, :2] = (mg @ mg.transpose(0, 1, 3, 2)).sum(axis=1)
         sigma[:, 2, 2] = 1.0
         total += _woodbury_k(rwr, y, m, sigma)
+        if budget is not None:
+            wu = data.weighted_budget[j]
+            x = bw @ data.budget[j].T  # (S, 3, k): B^T W U
+            tx = sigma @ np.linalg.solve(np.eye(3) + m @ sigma, x)  # Sigma (I + M Sigma)^-1 X
+            budget[0] = budget[0] + res @ wu.T - np.einsum("sik,si->sk", tx, y)
+            budget[1] = budget[1] - np.einsum("sik,sil->skl", x, tx)
+    if budget is not None:
+        total = total - _budget_correction(data, *budget)
     return np.maximum(total, 0.0)
 
 

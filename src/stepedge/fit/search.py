@@ -24,7 +24,7 @@ bound. The result is exact (identical to evaluating every record at every ``gamm
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -78,6 +78,43 @@ class PreparedDictionary:
     squared: np.ndarray = field(repr=False)
     means: np.ndarray = field(repr=False)
     error_sharing: str = "path_set"
+    derivatives: np.ndarray | None = field(default=None, repr=False)
+    derivative_parameters: tuple[str, ...] = ()
+    setup_sd: Mapping[str, np.ndarray] = field(default_factory=dict)
+    thickness_sd_mm: float = 0.0
+
+    def budget_columns(
+        self, t_idx: np.ndarray, channel: int, record: int, thickness_sd_mm: Sequence[float] | None = None
+    ) -> tuple[tuple[str, ...], np.ndarray]:
+        """The setup's uncertainty budget of one channel at ``record``: (names, columns (n_t, k, px)),
+        one column per parameter with a derivative and an sd not 0, the derivative times the sd; a
+        sample thickness is one parameter per thickness (its column zero at the others), with
+        ``thickness_sd_mm`` (one per thickness; default :attr:`thickness_sd_mm`)."""
+        t_idx = np.asarray(t_idx)
+        names: list[str] = []
+        cols: list[np.ndarray] = []
+        if self.derivatives is None:
+            return (), np.zeros((t_idx.size, 0, self.x_mm.size))
+        ig, im, ia = np.unravel_index(int(record), self.grid_shape)
+        d = np.asarray(self.derivatives[t_idx, ig, im, ia], dtype=np.float64)  # (n_t, parameter, channel, px)
+        t_sd = np.full(t_idx.size, self.thickness_sd_mm) if thickness_sd_mm is None else np.asarray(thickness_sd_mm)
+        for p, name in enumerate(self.derivative_parameters):
+            if name == "thickness":
+                for j in range(t_idx.size):
+                    if t_sd[j] > 0:
+                        col = np.zeros((t_idx.size, self.x_mm.size))
+                        col[j] = d[j, p, channel] * t_sd[j]
+                        names.append("thickness")
+                        cols.append(col)
+                continue
+            given = np.asarray(self.setup_sd.get(name, 0.0), dtype=np.float64).reshape(-1)
+            sd = float(given[0] if given.size == 1 else given[channel])
+            if sd > 0:
+                names.append(name)
+                cols.append(d[:, p, channel] * sd)
+        if not cols:
+            return (), np.zeros((t_idx.size, 0, self.x_mm.size))
+        return tuple(names), np.stack(cols, axis=1)
 
     @property
     def dx_mm(self) -> float:
@@ -141,10 +178,19 @@ def prepare_dictionary(
     error_cov: np.ndarray | None = None,
     error_sharing: str = "path_set",
     chunk_records: int = 8192,
+    derivatives: np.ndarray | None = None,
+    derivative_parameters: Sequence[str] = (),
+    setup_sd: Mapping[str, Sequence[float] | float] | None = None,
+    thickness_sd_mm: float = 0.0,
 ) -> PreparedDictionary:
     """Rearrange a dictionary (t, g, mu, alpha, channel, pixel) and precompute its gradients once.
 
     Gradients are estimated per record with the same estimator that is applied to measured profiles.
+    ``derivatives`` (t, g, mu, alpha, parameter, channel, pixel) are the records' derivatives with
+    respect to the setup parameters ``derivative_parameters``, kept as given (only the reference
+    records' are read); ``setup_sd`` the sd of each (one per channel, or one for all) and
+    ``thickness_sd_mm`` the default sd of a sample's thickness: the setup's uncertainty budget
+    (:meth:`PreparedDictionary.budget_columns`).
     """
     if error_sharing not in ("path_set", "record"):
         raise ValueError(f"error_sharing must be 'path_set' or 'record', got {error_sharing!r}")
@@ -195,7 +241,22 @@ def prepare_dictionary(
         squared=profiles * profiles,
         means=profiles.mean(axis=-1),
         error_sharing=error_sharing,
+        derivatives=_checked_derivatives(derivatives, derivative_parameters, expected),
+        derivative_parameters=tuple(str(p) for p in derivative_parameters),
+        setup_sd={str(k): np.asarray(v, dtype=np.float64) for k, v in (setup_sd or {}).items()},
+        thickness_sd_mm=float(thickness_sd_mm),
     )
+
+
+def _checked_derivatives(
+    derivatives: np.ndarray | None, parameters: Sequence[str], expected: tuple
+) -> np.ndarray | None:
+    if derivatives is None:
+        return None
+    want = expected[:4] + (len(parameters),) + expected[4:]
+    if np.shape(derivatives) != want:
+        raise ValueError(f"dictionary derivatives have shape {np.shape(derivatives)}, expected {want}")
+    return derivatives
 
 
 def validate_measurement(prepared: PreparedDictionary, measurement: Profiles) -> np.ndarray:
