@@ -4,12 +4,22 @@ derivatives are those of its own analytic model."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from synthetic_dictionary import WHITE_RGB, make_dictionary, pixel_centres_mm, synthetic_profiles
 
 from stepedge.config import GradientSettings
-from stepedge.fit.chi2 import channel_data, chi2_at, dictionary_spread, grid_chi2, theta_axes
+from stepedge.fit.chi2 import (
+    channel_data,
+    chi2_at,
+    dictionary_spread,
+    dominant_uncertainty,
+    grid_chi2,
+    theta_axes,
+    uncertainty_shares,
+)
 from stepedge.fit.search import prepare_dictionary
 
 N_PIXEL = 40
@@ -163,3 +173,44 @@ def test_dictionary_spread_with_the_budget_equals_its_dense_form(budget_case):
         u = basis.T @ cr[blk]
         total += 8.0 * float(u @ sigma @ u)
     assert dictionary_spread(prepared, data, record) == pytest.approx(np.sqrt(total), rel=1e-9)
+
+
+def test_uncertainty_shares_split_the_estimates_variance_and_name_the_largest_term(budget_case):
+    prepared, data = budget_case
+    theta = np.array([0.3, np.log(3.7), np.log(0.93 / 0.07)])
+    shares = uncertainty_shares(prepared, data, theta)
+    assert set(shares) == {"noise", "dictionary", "thickness", "reflector_white"}
+    assert sum(shares.values()) == pytest.approx(2.0, rel=1e-8)
+    assert all(v >= -1e-12 for v in shares.values())
+    # each share is the elasticity of the estimate's generalised variance, det F^-1, to that term's variance:
+    # a term whose variance grows by 1 % (relative) grows det F^-1 by its share per cent
+    base = np.log(_det_finv(prepared, data, theta, {}))
+    eps = 1e-4
+    for name in ("thickness", "reflector_white"):
+        got = (np.log(_det_finv(prepared, data, theta, {name: 1 + eps})) - base) / eps
+        assert got == pytest.approx(shares[name], rel=1e-3, abs=1e-6)
+    quiet = dataclasses.replace(data, budget=None, budget_names=(), cells={})
+    assert set(uncertainty_shares(prepared, quiet, theta)) == {"noise", "dictionary"}
+    assert dominant_uncertainty(shares) == max(shares, key=shares.get)
+
+
+def _det_finv(prepared, data, theta, scale):
+    """det (J^T C^-1 J)^-1 of the linearised fit with budget terms' variances scaled by ``scale``."""
+    from stepedge.fit.chi2 import _model_profiles
+
+    cols = []
+    for ax in (1, 2):
+        lo, hi = theta.copy(), theta.copy()
+        lo[ax] -= 1e-3
+        hi[ax] += 1e-3
+        b = _model_profiles(prepared, data, np.stack([lo, hi]))
+        cols.append(((b[1] - b[0]) / 2e-3).reshape(-1))
+    jac = np.stack(cols, axis=1)
+    from stepedge.fit.chi2 import medium_at
+
+    record = prepared.record_index(medium_at(theta))
+    _, cov, _ = _dense(prepared, data, record)
+    u = data.budget.transpose(1, 0, 2).reshape(data.budget.shape[1], -1)
+    for i, name in enumerate(data.budget_names):
+        cov = cov + (scale.get(name, 1.0) - 1.0) * np.outer(u[i], u[i])
+    return 1.0 / np.linalg.det(jac.T @ np.linalg.solve(cov, jac))

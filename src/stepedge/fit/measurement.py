@@ -36,7 +36,14 @@ from threadpoolctl import threadpool_limits
 
 from stepedge.capture.profiles import Profiles
 from stepedge.config import FitSettings
-from stepedge.fit.chi2 import ChannelData, channel_data, dictionary_spread, dof, grid_chi2
+from stepedge.fit.chi2 import (
+    ChannelData,
+    channel_data,
+    dictionary_spread,
+    dof,
+    grid_chi2,
+    uncertainty_shares,
+)
 from stepedge.fit.distance import estimate_noise_sigma
 from stepedge.fit.flatness import FlatnessReport, assess_flatness
 from stepedge.fit.intervals import GRange, chi2_threshold
@@ -285,6 +292,17 @@ def _g_index(prepared: PreparedDictionary, g_curve: np.ndarray, settings: FitSet
     return int(hit[0])
 
 
+def thickness_sd(prepared: PreparedDictionary, meas: Profiles) -> np.ndarray:
+    """The sd of each of a measurement's sample thicknesses (mm): the sample sheet's
+    ``thickness_sd_mm`` where the measurement carries one, else ``setup.uncertainty.thickness_mm``."""
+    given = getattr(meas, "thickness_sd_mm", None)
+    out = np.full(len(meas.thickness_mm), prepared.thickness_sd_mm)
+    if given is not None:
+        values = np.array([np.nan if v is None else float(v) for v in np.ravel(given)])
+        out = np.where(np.isfinite(values), values, out)
+    return out
+
+
 def _prepare_channels(
     prepared: PreparedDictionary,
     meas: Profiles,
@@ -296,12 +314,15 @@ def _prepare_channels(
     """Every channel of one material: its data, grid statistic, dictionary spread and likelihood slices over g."""
     t_idx = validate_measurement(prepared, meas)
     sigma = measurement_sigma(meas, prepared, settings.interval.min_sigma)
+    t_sd = thickness_sd(prepared, meas)
     out = []
     for c in range(objective.shape[0]):
         ch = _Channel(
             meas=meas, c=c, t_idx=t_idx, sigma=sigma, objective=objective[c], free_best=int(np.argmin(objective[c]))
         )
-        ch.data = channel_data(prepared, c, t_idx, meas.values[:, c], sigma[:, c], gamma, ch.free_best)
+        ch.data = channel_data(
+            prepared, c, t_idx, meas.values[:, c], sigma[:, c], gamma, ch.free_best, thickness_sd_mm=t_sd
+        )
         ch.grid = grid_chi2(prepared, ch.data)
         ch.spread = dictionary_spread(prepared, ch.data, int(np.argmin(ch.grid)))
         ch.slices = likelihood_slices(prepared, ch.data, ch.grid, lattice)
@@ -332,6 +353,13 @@ def _channel_fit(
     )
 
 
+def _with_shares(prepared: PreparedDictionary, ch: _Channel, unc: Uncertainty) -> Uncertainty:
+    """The uncertainty with each covariance term's share at its refined estimate (:func:`uncertainty_shares`)."""
+    r = unc.refined
+    theta = np.array([r.g, np.log(r.mu_per_mm), np.log(max(r.alpha, 1e-12) / max(1.0 - r.alpha, 1e-12))])
+    return dataclasses.replace(unc, shares=uncertainty_shares(prepared, ch.data, theta))
+
+
 def _fit_channel(
     prepared: PreparedDictionary,
     ch: _Channel,
@@ -351,7 +379,9 @@ def _fit_channel(
     conf = settings.interval.confidence
     n_dof = dof(ch.data, n_free)
     g_own = g_consistent(lattice, ch.g_likelihood, n_dof, conf, ch.spread) if lattice.size > 1 else ()
-    unc_free = channel_uncertainty(prepared, ch, full, n_dof, conf, conditional=False, extra_g=g_own)
+    unc_free = _with_shares(
+        prepared, ch, channel_uncertainty(prepared, ch, full, n_dof, conf, conditional=False, extra_g=g_own)
+    )
     free = _channel_fit(
         prepared,
         ch,
@@ -364,7 +394,9 @@ def _fit_channel(
     if g_range is None:
         return free, free
     n_dof = dof(ch.data, 2 + (g_range.hi > g_range.lo))
-    unc = channel_uncertainty(prepared, ch, g_range, n_dof, conf, conditional=True, extra_g=g_own[2:])
+    unc = _with_shares(
+        prepared, ch, channel_uncertainty(prepared, ch, g_range, n_dof, conf, conditional=True, extra_g=g_own[2:])
+    )
     return free, _channel_fit(
         prepared, ch, prepared.g_records(g_index), unc, gamma, settings, _status(unc, settings, at_bound, extra)
     )

@@ -28,6 +28,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from stepedge.capture.profiles import Profiles
 from stepedge.config import GradientSettings
@@ -82,6 +83,7 @@ class PreparedDictionary:
     derivative_parameters: tuple[str, ...] = ()
     setup_sd: Mapping[str, np.ndarray] = field(default_factory=dict)
     thickness_sd_mm: float = 0.0
+    derivative_blur_mm: float = 0.0
 
     def budget_columns(
         self, t_idx: np.ndarray, channel: int, record: int, thickness_sd_mm: Sequence[float] | None = None
@@ -97,6 +99,8 @@ class PreparedDictionary:
             return (), np.zeros((t_idx.size, 0, self.x_mm.size))
         ig, im, ia = np.unravel_index(int(record), self.grid_shape)
         d = np.asarray(self.derivatives[t_idx, ig, im, ia], dtype=np.float64)  # (n_t, parameter, channel, px)
+        if self.derivative_blur_mm > 0:  # the records' blur (stepedge.fit.blur.blur_records) is linear
+            d = gaussian_filter1d(d, self.derivative_blur_mm / self.dx_mm, axis=-1, mode="nearest")
         t_sd = np.full(t_idx.size, self.thickness_sd_mm) if thickness_sd_mm is None else np.asarray(thickness_sd_mm)
         for p, name in enumerate(self.derivative_parameters):
             if name == "thickness":
@@ -182,6 +186,7 @@ def prepare_dictionary(
     derivative_parameters: Sequence[str] = (),
     setup_sd: Mapping[str, Sequence[float] | float] | None = None,
     thickness_sd_mm: float = 0.0,
+    derivative_blur_mm: float = 0.0,
 ) -> PreparedDictionary:
     """Rearrange a dictionary (t, g, mu, alpha, channel, pixel) and precompute its gradients once.
 
@@ -190,7 +195,8 @@ def prepare_dictionary(
     respect to the setup parameters ``derivative_parameters``, kept as given (only the reference
     records' are read); ``setup_sd`` the sd of each (one per channel, or one for all) and
     ``thickness_sd_mm`` the default sd of a sample's thickness: the setup's uncertainty budget
-    (:meth:`PreparedDictionary.budget_columns`).
+    (:meth:`PreparedDictionary.budget_columns`), the derivatives blurred as the records were
+    (``derivative_blur_mm``, the camera's line spread).
     """
     if error_sharing not in ("path_set", "record"):
         raise ValueError(f"error_sharing must be 'path_set' or 'record', got {error_sharing!r}")
@@ -245,6 +251,7 @@ def prepare_dictionary(
         derivative_parameters=tuple(str(p) for p in derivative_parameters),
         setup_sd={str(k): np.asarray(v, dtype=np.float64) for k, v in (setup_sd or {}).items()},
         thickness_sd_mm=float(thickness_sd_mm),
+        derivative_blur_mm=float(derivative_blur_mm),
     )
 
 

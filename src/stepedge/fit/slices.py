@@ -63,7 +63,8 @@ class Uncertainty:
     with the consistent grid records' half cells) or ``grid`` (extended: the grid records dominate);
     ``refined_on_subgrid`` whether the refined estimate is a continuous minimum; ``intervals_at_g``
     the intervals at the refined estimate's g alone (what the data say of mu and alpha were g known:
-    the flatness reasons are judged on them, while ``intervals`` include the uncertainty of g).
+    the flatness reasons are judged on them, while ``intervals`` include the uncertainty of g);
+    ``shares`` each covariance term's share of the estimate's uncertainty (:attr:`dominant`).
     """
 
     confidence: float
@@ -78,9 +79,18 @@ class Uncertainty:
     refined_on_subgrid: bool
     method: str = "quadratic"
     intervals_at_g: Mapping[str, Interval] = field(default_factory=dict)
+    shares: Mapping[str, float] = field(default_factory=dict)
 
     def interval(self, quantity: str) -> Interval:
         return self.intervals[quantity]
+
+    @property
+    def dominant(self) -> str:
+        """The term of the statistic's covariance with the largest share of the estimate's uncertainty
+        (``noise``, ``dictionary``, ``thickness``, ``reflector_white``, ...; ``shares``,
+        :func:`stepedge.fit.chi2.uncertainty_shares`), or ``""`` when not known."""
+        known = {k: v for k, v in self.shares.items() if v == v}
+        return max(known, key=known.get) if known else ""
 
 
 @dataclass(eq=False)

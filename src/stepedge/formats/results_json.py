@@ -95,6 +95,8 @@ def _uncertainty_to_dict(u: Uncertainty) -> dict[str, Any]:
         "refined_on_subgrid": u.refined_on_subgrid,
         "method": u.method,
         "intervals_at_g": {q: [v.lo, v.hi] for q, v in u.intervals_at_g.items()},
+        "shares": dict(u.shares),
+        "dominant_uncertainty": u.dominant,
     }
 
 
@@ -112,6 +114,7 @@ def _uncertainty_from_dict(d: Mapping[str, Any]) -> Uncertainty:
         refined_on_subgrid=d["refined_on_subgrid"],
         method=d["method"],
         intervals_at_g={q: Interval(lo=v[0], hi=v[1]) for q, v in d["intervals_at_g"].items()},
+        shares={str(k): float(v) for k, v in d.get("shares", {}).items()},
     )
 
 

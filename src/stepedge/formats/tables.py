@@ -118,7 +118,9 @@ def results_frame(
     ``;``-separated), confidence, and for every quantity of :data:`stepedge.fit.chi2.QUANTITIES`
     (mu_per_mm, alpha, g, mu_a_per_mm, mu_s_per_mm, mu_s_reduced_per_mm) ``<name>_lo``, ``<name>_hi``
     and ``<name>_refined``, the derived ones also ``<name>`` (of the grid record); chi2_reduced
-    (the statistic over its degrees of freedom at the refined estimate) and interval_method.
+    (the statistic over its degrees of freedom at the refined estimate), interval_method and
+    dominant_uncertainty (the covariance term with the largest share of the estimate's uncertainty:
+    ``noise``, ``dictionary``, ``thickness``, ``reflector_white``, ...).
     """
     codes = dict(codes or {})
     rows = []
@@ -165,6 +167,7 @@ def results_frame(
             row[f"{q}_refined"] = float(ref[q])
         row["chi2_reduced"] = u.chi2_min / max(u.dof, 1)
         row["interval_method"] = u.method
+        row["dominant_uncertainty"] = u.dominant
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -246,8 +249,8 @@ def table1_markdown(
         "",
         f"Refined estimates and {conf} intervals [lo, hi] (the interval statistic of stepedge.fit.intervals):",
         "",
-        "| Material | ch | mu [1/mm] | alpha | g | mu_a [1/mm] | mu_s' [1/mm] | status |",
-        "|---|---|---|---|---|---|---|---|",
+        "| Material | ch | mu [1/mm] | alpha | g | mu_a [1/mm] | mu_s' [1/mm] | status | dominant uncertainty |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for _, r in df.iterrows():
 
@@ -256,8 +259,13 @@ def table1_markdown(
 
         lines.append(
             f"| {r['material']} | {r['channel']} | {iv('mu_per_mm')} | {iv('alpha')} | {iv('g')} | "
-            f"{iv('mu_a_per_mm')} | {iv('mu_s_reduced_per_mm')} | {r['status'].replace(';', ', ')} |"
+            f"{iv('mu_a_per_mm')} | {iv('mu_s_reduced_per_mm')} | {r['status'].replace(';', ', ')} | "
+            f"{r['dominant_uncertainty'] or 'n/a'} |"
         )
+    dominant = sorted({d for d in df["dominant_uncertainty"] if d})
+    if dominant:
+        lines += ["", "Dominant uncertainty (the term with the largest share of each estimate's uncertainty):"]
+        lines += [f"- `{d}`: {UNCERTAINTY_TEXT.get(d, 'the setup parameter ' + d)}" for d in dominant]
     used = sorted({reason for st in df["status"] for reason in st.split(";") if reason != "ok"})
     if used:
         lines += ["", "Status:"] + [f"- `{reason}`: {STATUS_TEXT[reason]}" for reason in used]
@@ -284,6 +292,24 @@ def provenance_markdown(p: Provenance) -> str:
     ]
     lines += [f"| {f.role} | `{f.path}` | `{f.sha256}` |" for f in p.inputs]
     return "\n".join(lines) + "\n"
+
+
+#: What each term of the interval statistic's covariance is, for Table 1's dominant uncertainty.
+UNCERTAINTY_TEXT = {
+    "noise": "the measured profiles' own noise: more captures or a longer exposure narrow the interval",
+    "dictionary": "the dictionary's Monte Carlo error: more paths per record (render.paths_per_set) narrow it",
+    "thickness": "the sample thickness's uncertainty (setup.uncertainty.thickness_mm, or the sheet's "
+    "thickness_sd_mm): measure the thickness more precisely",
+    "reflector_white": "the white reflector albedo's uncertainty (the calibration's standard error, or "
+    "setup.uncertainty.reflector_white_albedo)",
+    "reflector_black": "the black reflector albedo's uncertainty (the calibration's standard error, or "
+    "setup.uncertainty.reflector_black_albedo)",
+    "gel_thickness": "the gel layers' thickness uncertainty (setup.uncertainty.gel_thickness_mm)",
+    "gel_ior": "the gel's refractive index uncertainty (setup.uncertainty.gel_ior)",
+    "sample_ior": "the sample's refractive index uncertainty (setup.uncertainty.sample_ior)",
+    "sample_roughness": "the sample surfaces' roughness uncertainty (setup.uncertainty.sample_roughness)",
+    "gamma": "the global scale gamma's own uncertainty (Eq. 3)",
+}
 
 
 #: What each status reason means for a user of the numbers.

@@ -28,6 +28,7 @@ from stepedge.fit.search import (
     quadratic_coefficients,
 )
 from stepedge.fit.similarity import distance_maps
+from stepedge.formats.calibration_json import read_calibration_json
 from stepedge.formats.media import write_mitsuba_json, write_mitsuba_spectral_xml, write_mitsuba_xml
 from stepedge.formats.pbrt_media import write_pbrt_media
 from stepedge.formats.profiles_csv import read_profiles_csv
@@ -77,9 +78,31 @@ def checked_dictionary(
     return config, open_dictionary(store, expected_digest=setup_digest(config))
 
 
-def prepare(config: Config, d: Dictionary, blur_sigma_mm: float = 0.0) -> PreparedDictionary:
-    """The dictionary prepared for the fit with the config's gradient estimator, its records blurred by
-    the camera's line spread (:func:`stepedge.fit.blur.blur_records`)."""
+def setup_sd(config: Config, calibration_json: str | Path | None) -> dict[str, tuple[float, ...]]:
+    """The sd of each setup parameter of the budget but the sample thickness (config
+    ``setup.uncertainty``), per band: the reflector albedos' as given, else the calibration's standard
+    error of the albedo it measured (``albedo_source: calibration``), else 0."""
+    unc = config.setup.uncertainty
+    n = len(config.bands)
+    stderr: dict[str, tuple[float, ...] | None] = {"white": None, "black": None}
+    if config.albedo_source == "calibration" and calibration_json is not None:
+        refl = read_calibration_json(calibration_json)["reflector"]
+        for colour in stderr:
+            values = refl.get(f"{colour}_albedo_stderr")
+            stderr[colour] = None if values is None else tuple(float(v) for v in values)
+    out = {f"reflector_{c}": unc.albedo_sd(c, n, stderr[c]) for c in ("white", "black")}
+    for name, sd in unc.geometric_sd().items():
+        if name != "thickness":
+            out[name] = (float(sd),) * n
+    return out
+
+
+def prepare(
+    config: Config, d: Dictionary, blur_sigma_mm: float = 0.0, calibration_json: str | Path | None = None
+) -> PreparedDictionary:
+    """The dictionary prepared for the fit with the config's gradient estimator, its records (and their
+    setup derivatives) blurred by the camera's line spread (:func:`stepedge.fit.blur.blur_records`), with
+    the setup's uncertainty budget (:func:`setup_sd`, ``setup.uncertainty.thickness_mm``)."""
     records = blur_records(d.records, blur_sigma_mm, float(d.x_mm[1] - d.x_mm[0]))
     return prepare_dictionary(
         records,
@@ -93,6 +116,11 @@ def prepare(config: Config, d: Dictionary, blur_sigma_mm: float = 0.0) -> Prepar
         error_cov=d.error_cov,
         error_sharing="path_set" if d.attrs.get("integrator") == "fast" else "record",
         gradient=config.fit.gradient,
+        derivatives=d.derivatives,
+        derivative_parameters=d.derivative_parameters,
+        setup_sd=setup_sd(config, calibration_json),
+        thickness_sd_mm=config.setup.uncertainty.thickness_mm,
+        derivative_blur_mm=blur_sigma_mm,
     )
 
 
@@ -111,10 +139,10 @@ def fit_global_stage(rule: Rule) -> None:
         rule.params["config"], rule.input["store"], rule.path("calibration"), rule.path("reflector")
     )
     measurements = read_measurements(rule.params["materials"], rule.paths("profiles"))
-    prepared = prepare(config, d)
+    prepared = prepare(config, d, calibration_json=rule.path("calibration"))
     blur = choose_blur(prepared, measurements, config.fit)
     if blur.sigma_mm > 0:
-        prepared = prepare(config, d, blur.sigma_mm)
+        prepared = prepare(config, d, blur.sigma_mm, rule.path("calibration"))
         log.info(
             "the records are blurred by the camera's line spread, sd %g mm (fit.blur.mode: %s)",
             blur.sigma_mm,
@@ -156,7 +184,7 @@ def fit_material_stage(rule: Rule) -> None:
         rule.params["config"], rule.input["store"], rule.path("calibration"), rule.path("reflector")
     )
     glob = read_global_fit_json(rule.input["measurement"])
-    prepared = prepare(config, d, glob.blur_sigma_mm)
+    prepared = prepare(config, d, glob.blur_sigma_mm, rule.path("calibration"))
     (meas,) = read_measurements([material], [rule.input["profiles"]])
     extra = {(material, ch): ("gamma_at_bound",) for ch in meas.bands} if glob.gamma_at_bound else None
     res = fit_measurements(
