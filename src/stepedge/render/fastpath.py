@@ -96,12 +96,11 @@ __all__ = [
 #: The reflector albedo derivatives, free from every path set: channel c's is with respect to band c's albedo.
 ALBEDO_PARAMETERS = ("reflector_white", "reflector_black")
 
-#: The step of each derivative's central difference (``thickness`` and ``gel_thickness`` in mm); the
-#: records are polynomials in the albedos, so their central difference is exact up to rounding and
-#: terms of order step**2.
+#: The step of each geometric derivative's central difference (``thickness`` and ``gel_thickness`` in
+#: mm); the albedos' are exact (:func:`accumulate`), their step 0.
 DERIVATIVE_STEPS = {
-    "reflector_white": 1e-3,
-    "reflector_black": 1e-3,
+    "reflector_white": 0.0,
+    "reflector_black": 0.0,
     "thickness": 5e-3,
     "gel_thickness": 5e-3,
     "gel_ior": 1e-2,
@@ -441,9 +440,12 @@ def accumulate(
     white_albedo: Sequence[float],
     pixels: int,
     width_mm: float,
-) -> np.ndarray:
+    albedo_derivatives: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean reflectance factors (alpha, channel, pixel) of one path set, every pixel integrated over its width;
     one channel per entry of ``black_albedo`` and ``white_albedo`` (the bands' albedos, any number of them).
+    With ``albedo_derivatives`` also their exact derivatives with respect to each band's white and
+    black albedo (the same groups weighed by the factors' derivatives): (mean, d/dwhite, d/dblack).
 
     For a path of weight W with k scattering events and n reflector hits at offsets d_i, a start at
     s gives W alpha**k b**m(s) w**(n - m(s)), m(s) = #{i: s + d_i < 0}. With the offsets sorted
@@ -467,7 +469,8 @@ def accumulate(
     n_ch = b.size
     live = np.flatnonzero(ps.weight != 0.0)
     if ps.n_paths == 0 or live.size == 0:
-        return np.zeros((alphas.size, n_ch, pixels))
+        zero = np.zeros((alphas.size, n_ch, pixels))
+        return (zero, zero.copy(), zero.copy()) if albedo_derivatives else zero
     h = width_mm / pixels
     n_hits = np.bincount(ps.hit_path, minlength=ps.weight.size)
     # hits are sorted by path, then offset ascending: the hit at position pos of its path's n has
@@ -510,12 +513,29 @@ def accumulate(
     n_col = nb + pixels
     per_col = np.bincount(g_col, minlength=n_col)
     indptr = np.concatenate([[0], np.cumsum(np.tile(per_col, n_ch))])
-    m_mat = sparse.csr_array(
-        (factor.ravel(), np.tile(np.arange(group_key.size), n_ch), indptr), shape=(n_ch * n_col, group_key.size)
-    )
-    cols = (m_mat @ grouped).reshape(n_ch, n_col, alphas.size)
-    v = np.cumsum(cols[:, :nb], axis=1)[:, :pixels] + cols[:, nb:]  # (band, pixel, alpha)
-    return np.ascontiguousarray(v.transpose(2, 0, 1)) / ps.n_paths
+
+    def weigh(f: np.ndarray) -> np.ndarray:
+        m_mat = sparse.csr_array(
+            (f.ravel(), np.tile(np.arange(group_key.size), n_ch), indptr), shape=(n_ch * n_col, group_key.size)
+        )
+        cols = (m_mat @ grouped).reshape(n_ch, n_col, alphas.size)
+        v = np.cumsum(cols[:, :nb], axis=1)[:, :pixels] + cols[:, nb:]  # (band, pixel, alpha)
+        return np.ascontiguousarray(v.transpose(2, 0, 1)) / ps.n_paths
+
+    mean = weigh(factor)
+    if not albedo_derivatives:
+        return mean
+    # d/dw and d/db of b**i w**j (w - b) and of the base term b**n (n = i), exponent times one power less
+    with np.errstate(under="ignore"):
+        pb_less = expo[None, :] * np.power(b[:, None], np.maximum(expo - 1.0, 0.0)[None, :])
+        pw_less = expo[None, :] * np.power(wc[:, None], np.maximum(expo - 1.0, 0.0)[None, :])
+        d_white = np.where(base[None, :], 0.0, pb[:, g_i] * (pw_less[:, g_j] * (wc - b)[:, None] + pw[:, g_j]))
+        d_black = np.where(
+            base[None, :],
+            pb_less[:, g_i],
+            pw[:, g_j] * (pb_less[:, g_i] * (wc - b)[:, None] - pb[:, g_i]),
+        )
+    return mean, weigh(d_white), weigh(d_black)
 
 
 class FastRenderer:
@@ -523,8 +543,8 @@ class FastRenderer:
 
     ``derivatives`` names the setup parameters whose record derivatives each set also yields
     (alpha, parameter, channel, pixel), every one from the same pass seeds as the records (common
-    random numbers): the reflector albedos' (:data:`ALBEDO_PARAMETERS`) from the records' own paths,
-    accumulated with every band's albedo moved by +-step; a geometric one's from two more traces per
+    random numbers): the reflector albedos' (:data:`ALBEDO_PARAMETERS`) exactly from the records' own
+    paths (:func:`accumulate`'s ``albedo_derivatives``); a geometric one's from two more traces per
     pass, at the parameter moved by +-step (:data:`DERIVATIVE_STEPS`, :func:`difference_sides`). The
     records themselves are what they are without derivatives, byte for byte."""
 
@@ -559,7 +579,15 @@ class FastRenderer:
         return accumulate(ps, self.alphas, black, white, rec.pixels, rec.width_mm)
 
     def _pass_derivatives(
-        self, ps: PathSet, mean: np.ndarray, seed: int, per_pass: int, t_mm: float, g: float, mu_per_mm: float
+        self,
+        ps: PathSet,
+        mean: np.ndarray,
+        albedo: dict[str, np.ndarray],
+        seed: int,
+        per_pass: int,
+        t_mm: float,
+        g: float,
+        mu_per_mm: float,
     ) -> np.ndarray:
         """One pass's derivatives (alpha, parameter, channel, pixel) of the records ``mean`` of ``ps``."""
         refl = self.setup.reflector
@@ -569,12 +597,7 @@ class FastRenderer:
         alpha_max = max(self.alphas)
         for i, name in enumerate(self.derivatives):
             if name in ALBEDO_PARAMETERS:
-                h = DERIVATIVE_STEPS[name]
-                if name == "reflector_white":
-                    up, down = self._accumulate(ps, white + h, black), self._accumulate(ps, white - h, black)
-                else:
-                    up, down = self._accumulate(ps, white, black + h), self._accumulate(ps, white, black - h)
-                out[:, i] = (up - down) / (2.0 * h)
+                out[:, i] = albedo[name]
                 continue
             lo, hi = self._sides[name]
             sides = []
@@ -610,9 +633,19 @@ class FastRenderer:
         paths = nan_paths = 0
         for p in range(passes):
             ps = self.tracer.trace(pass_seed(seed, p), per_pass, max(self.alphas))
-            means.append(accumulate(ps, self.alphas, refl.black_albedo, refl.white_albedo, rec.pixels, rec.width_mm))
             if self.derivatives:
-                derivs.append(self._pass_derivatives(ps, means[-1], pass_seed(seed, p), per_pass, t_mm, g, mu_per_mm))
+                mean, d_white, d_black = accumulate(
+                    ps, self.alphas, refl.black_albedo, refl.white_albedo, rec.pixels, rec.width_mm, True
+                )
+                means.append(mean)
+                albedo = {"reflector_white": d_white, "reflector_black": d_black}
+                derivs.append(
+                    self._pass_derivatives(ps, mean, albedo, pass_seed(seed, p), per_pass, t_mm, g, mu_per_mm)
+                )
+            else:
+                means.append(
+                    accumulate(ps, self.alphas, refl.black_albedo, refl.white_albedo, rec.pixels, rec.width_mm)
+                )
             paths += ps.n_paths
             nan_paths += ps.nan_paths
         m = np.stack(means)
