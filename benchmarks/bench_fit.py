@@ -20,6 +20,7 @@ the gammas (always including the gamma the fast path selects) and its time extra
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import sys
 import time
@@ -30,16 +31,19 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from synthetic_dictionary import (  # noqa: E402
+    BLACK_RGB,
+    WHITE_RGB,
     clean_measurement_profiles,
     make_dictionary,
     paper_grid,
+    synthetic_profiles,
 )
 
+from stepedge.capture.profiles import Profiles  # noqa: E402
 from stepedge.config import FitSettings  # noqa: E402
 from stepedge.fit.distance import profile_distance, wavelet_gradient_magnitude  # noqa: E402
 from stepedge.fit.measurement import fit_measurements, select_gamma  # noqa: E402
 from stepedge.fit.search import (  # noqa: E402  # noqa: E402
-    Measurement,
     g_objective,
     gamma_grid,
     objective_at_gamma,
@@ -59,12 +63,40 @@ GAMMA_TRUE = 0.913
 NOISE_SD = 0.005
 
 
+class AnalyticDerivatives:
+    """The synthetic model's derivatives (t, g, mu, alpha, parameter, channel, pixel) with respect to the
+    sample thickness and the white albedo, by central differences, evaluated where indexed (the fit reads
+    only its reference records'; the whole array would be 0.2 GB)."""
+
+    parameters = ("thickness", "reflector_white")
+
+    def __init__(self, d) -> None:
+        self.d = d
+        self.shape = (d.t_mm.size, d.g.size, d.mu_per_mm.size, d.alpha.size, 2, 3, d.x_mm.size)
+
+    def __getitem__(self, key):
+        it, ig, im, ia = key
+        d, h = self.d, 1e-4
+        t = np.asarray(d.t_mm[it], dtype=float)[..., None]
+        args = (d.mu_per_mm[im], d.alpha[ia], d.g[ig])
+        out = np.empty(t.shape[:-1] + (2, 3, d.x_mm.size))
+        for c in range(3):
+            w, b = WHITE_RGB[c], BLACK_RGB[c]
+            out[..., 0, c, :] = (
+                synthetic_profiles(d.x_mm, t + h, *args, w, b) - synthetic_profiles(d.x_mm, t - h, *args, w, b)
+            )[..., 0, :] / (2 * h)
+            out[..., 1, c, :] = (
+                synthetic_profiles(d.x_mm, t, *args, w + h, b) - synthetic_profiles(d.x_mm, t, *args, w - h, b)
+            )[..., 0, :] / (2 * h)
+        return out
+
+
 def naive_objectives(prepared, measurements, gamma, lambda_):
     """Eq. (1) objective of every record for every material/channel, recomputed from pixels."""
     out = []
     for m in measurements:
         t_idx = validate_measurement(prepared, m)
-        scaled = gamma * np.asarray(m.profiles, dtype=np.float64)
+        scaled = gamma * np.asarray(m.values, dtype=np.float64)
         grad = wavelet_gradient_magnitude(scaled, prepared.gradient)
         obj = np.zeros((scaled.shape[1], prepared.n_record))
         for c in range(scaled.shape[1]):
@@ -96,6 +128,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--naive-gammas", type=int, default=5, help="gammas the naive path evaluates")
     ap.add_argument("--repeat", type=int, default=3, help="repetitions of the fast measurement")
+    ap.add_argument("--thickness-sd-mm", type=float, default=0.01, help="the budget's sd of each sample thickness (mm)")
+    ap.add_argument("--white-sd", type=float, default=0.005, help="the budget's sd of the white albedo")
     args = ap.parse_args()
 
     cfg = FitSettings.from_section()
@@ -114,6 +148,13 @@ def main() -> None:
         gradient=cfg.gradient,
     )
     t2 = time.perf_counter()
+    budgeted = dataclasses.replace(
+        prepared,
+        derivatives=AnalyticDerivatives(d),
+        derivative_parameters=AnalyticDerivatives.parameters,
+        setup_sd={"reflector_white": np.array([args.white_sd])},
+        thickness_sd_mm=args.thickness_sd_mm,
+    )
     n_rec = prepared.n_record * prepared.t_mm.size
     print(
         f"dictionary: {n_rec} records x {len(d.channel)} channels x {d.x_mm.size} px "
@@ -126,13 +167,13 @@ def main() -> None:
         prof = clean_measurement_profiles(d, mu, a, 0.4) / GAMMA_TRUE
         prof = prof + NOISE_SD * rng.standard_normal(prof.shape)
         ms.append(
-            Measurement(
+            Profiles(
                 material=name,
                 thickness_mm=tuple(float(t) for t in d.t_mm),
-                profiles=prof,
+                values=prof,
                 x_mm=d.x_mm,
-                sd=np.full(prof.shape, NOISE_SD),
-                channel=tuple(d.channel),
+                stderr=np.full(prof.shape, NOISE_SD),
+                bands=tuple(d.channel),
             )
         )
     gs = cfg.gamma
@@ -142,7 +183,7 @@ def main() -> None:
         f"[{gs.min}, {gs.max}] step {gs.step}, g by Eq. 4, lambda {cfg.lambda_}"
     )
 
-    times, search_times = [], []
+    times, search_times, budget_times = [], [], []
     for _ in range(max(1, args.repeat)):
         s = time.perf_counter()
         eq_1_to_4_search(prepared, ms, cfg)
@@ -150,7 +191,10 @@ def main() -> None:
         s = time.perf_counter()
         res = fit_measurements(prepared, ms, cfg)
         times.append(time.perf_counter() - s)
-    fast, search = min(times), min(search_times)
+        s = time.perf_counter()
+        res_budget = fit_measurements(budgeted, ms, cfg)
+        budget_times.append(time.perf_counter() - s)
+    fast, search, with_budget = min(times), min(search_times), min(budget_times)
 
     # naive on a subset of gammas, always including the selected one
     k = max(2, args.naive_gammas)
@@ -199,7 +243,16 @@ def main() -> None:
         f"search runs [s]: {', '.join(f'{t:.3f}' for t in search_times)}; requirement < 2 s: "
         f"{'PASS' if search < 2.0 else 'FAIL'}"
     )
+    print(
+        f"{'... with the setup budget [s]':28s}{with_budget:14.3f}{'':16s}{'':10s}   (sd thickness "
+        f"{args.thickness_sd_mm} mm per sample, white albedo {args.white_sd}: 3 columns; requirement < 2 s: "
+        f"{'PASS' if with_budget < 2.0 else 'FAIL'})"
+    )
     print(f"whole measurement runs [s]: {', '.join(f'{t:.3f}' for t in times)} (median {statistics.median(times):.3f})")
+    print(
+        f"with the budget [s]: {', '.join(f'{t:.3f}' for t in budget_times)} "
+        f"(median {statistics.median(budget_times):.3f})"
+    )
     print()
     print(
         f"gamma selected: {res.gamma:.3f} (injected {GAMMA_TRUE}); naive best of its subset: "
@@ -210,11 +263,13 @@ def main() -> None:
     same = curve_rel < 1e-9 and same_fits and prepared.g[ig] == res.g_selected and naive_best_in_subset == i_star
     print(f"RESULT: both implementations give the same result: {same}")
     print()
-    for f in res.constrained:
+    for f, fb in zip(res.constrained, res_budget.constrained):
         m = f.medium
+        iv, ivb = f.uncertainty.intervals["mu_per_mm"], fb.uncertainty.intervals["mu_per_mm"]
         print(
             f"  {f.material:10s} {f.channel}  mu {m.mu_per_mm:6.2f}  alpha {m.alpha:<8g} g {m.g:.2f}  "
-            f"error {f.fit_error:7.4f}  flagged {f.flagged}"
+            f"error {f.fit_error:7.4f}  flagged {f.flagged}  mu [{iv.lo:.3g}, {iv.hi:.3g}], with the budget "
+            f"[{ivb.lo:.3g}, {ivb.hi:.3g}] ({fb.uncertainty.dominant})"
         )
 
 

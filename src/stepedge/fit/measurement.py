@@ -303,6 +303,44 @@ def thickness_sd(prepared: PreparedDictionary, meas: Profiles) -> np.ndarray:
     return out
 
 
+#: The step (relative) either side of the selected gamma at which the summed statistic is profiled for
+#: gamma's own uncertainty, and the best records per channel it is profiled over.
+GAMMA_PROFILE_STEP = 0.005
+GAMMA_PROFILE_RECORDS = 4096
+
+
+def gamma_sd(prepared: PreparedDictionary, channels: Sequence[_Channel], gamma: float) -> float:
+    """Gamma's own standard deviation (Eq. 3's estimate): the summed statistic of every channel, each at
+    its best record (profiled over its ``GAMMA_PROFILE_RECORDS`` best at the selected gamma), at gamma
+    and gamma (1 +- ``GAMMA_PROFILE_STEP``), a parabola through the three, and ``sqrt(2 / curvature)``
+    (the change of gamma that raises the summed statistic by 1). NaN where the curvature is not positive."""
+    if not channels:
+        return float("nan")
+    h = GAMMA_PROFILE_STEP * gamma
+    sums = []
+    for step in (-h, 0.0, h):
+        total = 0.0
+        for ch in channels:
+            if step == 0.0:
+                total += float(ch.grid.min())
+                continue
+            keep = np.argsort(ch.grid)[:GAMMA_PROFILE_RECORDS]
+            data = channel_data(
+                prepared,
+                ch.c,
+                ch.t_idx,
+                ch.meas.values[:, ch.c],
+                ch.sigma[:, ch.c],
+                gamma + step,
+                ch.free_best,
+                thickness_sd_mm=thickness_sd(prepared, ch.meas),
+            )
+            total += float(grid_chi2(prepared, data, keep).min())
+        sums.append(total)
+    curvature = (sums[0] + sums[2] - 2.0 * sums[1]) / (h * h)
+    return float(np.sqrt(2.0 / curvature)) if curvature > 0 else float("nan")
+
+
 def _prepare_channels(
     prepared: PreparedDictionary,
     meas: Profiles,
@@ -310,6 +348,7 @@ def _prepare_channels(
     gamma: float,
     settings: FitSettings,
     lattice: np.ndarray,
+    gamma_sd_value: float | None = None,
 ) -> list[_Channel]:
     """Every channel of one material: its data, grid statistic, dictionary spread and likelihood slices over g."""
     t_idx = validate_measurement(prepared, meas)
@@ -320,8 +359,20 @@ def _prepare_channels(
         ch = _Channel(
             meas=meas, c=c, t_idx=t_idx, sigma=sigma, objective=objective[c], free_best=int(np.argmin(objective[c]))
         )
+        extra = None
+        if gamma_sd_value is not None and np.isfinite(gamma_sd_value) and gamma_sd_value > 0:
+            # r = gamma a - b moves by a d(gamma): gamma's uncertainty is one more column, over the thicknesses
+            extra = (("gamma",), np.asarray(meas.values[:, c], dtype=np.float64)[:, None, :] * gamma_sd_value)
         ch.data = channel_data(
-            prepared, c, t_idx, meas.values[:, c], sigma[:, c], gamma, ch.free_best, thickness_sd_mm=t_sd
+            prepared,
+            c,
+            t_idx,
+            meas.values[:, c],
+            sigma[:, c],
+            gamma,
+            ch.free_best,
+            thickness_sd_mm=t_sd,
+            extra_budget=extra,
         )
         ch.grid = grid_chi2(prepared, ch.data)
         ch.spread = dictionary_spread(prepared, ch.data, int(np.argmin(ch.grid)))
@@ -431,6 +482,7 @@ def _global_part(
     settings: FitSettings,
     g_uncertainty: tuple[float, float, float] | None,
     with_channels: bool,
+    gamma_sd_value: float | None = None,
 ) -> _GlobalPart:
     """Gamma by Eq. 3, g by Eq. 4 and the g mode's choice (:data:`G_MODES`). ``with_channels``: every
     channel prepared for its fit (its likelihood slices over g); without, only where the global range
@@ -453,9 +505,11 @@ def _global_part(
     lattice = g_lattice(prepared, G_LATTICE_STEPS)
     prepare_all = with_channels or mode == "select"
     channels = {
-        m.material: _prepare_channels(prepared, m, o, gamma, settings, lattice) if prepare_all else []
+        m.material: _prepare_channels(prepared, m, o, gamma, settings, lattice, gamma_sd_value) if prepare_all else []
         for m, o in zip(measurements, objectives)
     }
+    if gamma_sd_value is None and settings.gamma.mode == "search" and prepare_all:
+        gamma_sd_value = gamma_sd(prepared, [c for chs in channels.values() for c in chs], gamma)
     choose = G_MODES[mode] if with_channels or mode in ("select", "fixed") else _g_free
     choice = choose(
         _GContext(
@@ -483,6 +537,7 @@ def _global_part(
         g_best=choice.g_best,
         gamma_at_bound=bool(at_bound),
         confidence=settings.interval.confidence,
+        gamma_sd=float("nan") if gamma_sd_value is None else float(gamma_sd_value),
     )
     return _GlobalPart(glob=glob, gamma_at_bound=bool(at_bound), lattice=lattice, channels=channels, choice=choice)
 
@@ -500,6 +555,7 @@ def fit_measurements(
     settings: FitSettings,
     extra_status: Mapping[tuple[str, str], Sequence[str]] | None = None,
     g_uncertainty: tuple[float, float, float] | None = None,
+    gamma_sd_value: float | None = None,
 ) -> MeasurementResult:
     """The whole measurement: gamma by Eq. 3 (:func:`select_gamma`), g by Eq. 4 (:data:`G_MODES`, by
     ``fit.g.mode``), fits by Eq. 1 constrained and free, each with its intervals, refined estimate and status.
@@ -515,6 +571,10 @@ def fit_measurements(
     g_uncertainty : (lo, hi, best), optional
         With ``fit.g.mode: fixed``, the range of g consistent with a global fit and its best value
         (one material refitted at the global result, :func:`at_global_gamma_and_g`).
+    gamma_sd_value : float, optional
+        Gamma's own standard deviation (a global fit's, :func:`gamma_sd`): it enters every channel's
+        statistic as one more column of the setup's budget (the measured profiles times it). Without
+        it, with gamma searched, it is estimated and reported (``gamma_sd``) but not propagated.
 
     Returns
     -------
@@ -522,7 +582,7 @@ def fit_measurements(
     """
     constrained, free = [], []
     with threadpool_limits(limits=1, user_api="blas"):  # small products: threads only contend
-        part = _global_part(prepared, measurements, settings, g_uncertainty, with_channels=True)
+        part = _global_part(prepared, measurements, settings, g_uncertainty, True, gamma_sd_value)
         extra = _extra_status(measurements, extra_status)
         choice = part.choice
         for m, chs in part.channels.items():

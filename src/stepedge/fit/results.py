@@ -96,6 +96,7 @@ class GlobalFit:
     blur_sigma_mm: float = 0.0
     blur_grid_mm: tuple[float, ...] = ()
     blur_objective: tuple[float, ...] = ()
+    gamma_sd: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -160,6 +161,7 @@ class MeasurementResult:
     blur_sigma_mm: float = 0.0
     blur_grid_mm: tuple[float, ...] = ()
     blur_objective: tuple[float, ...] = ()
+    gamma_sd: float = float("nan")
 
 
 def measurement_result(

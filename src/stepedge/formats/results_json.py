@@ -166,6 +166,7 @@ def _global_fields(glob: GlobalFit | MeasurementResult) -> dict[str, Any]:
         "g_hi": _num(glob.g_hi),
         "g_best": _num(glob.g_best),
         "gamma_at_bound": glob.gamma_at_bound,
+        "gamma_sd": _num(glob.gamma_sd),
         "confidence": glob.confidence,
         "blur": {
             "mode": glob.blur_mode,
@@ -198,6 +199,7 @@ def _global_from_fields(d: Mapping[str, Any]) -> GlobalFit:
         g_hi=_nan(d["g_hi"]),
         g_best=_nan(d["g_best"]),
         gamma_at_bound=d["gamma_at_bound"],
+        gamma_sd=_nan(d.get("gamma_sd")),
         confidence=d["confidence"],
         blur_mode=d["blur"]["mode"],
         blur_sigma_mm=float(d["blur"]["sigma_mm"]),

@@ -16,6 +16,7 @@ from typing import Literal
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from stepedge.config import DEFAULT_BANDS
 from stepedge.fit.chi2 import QUANTITIES, quantity_values
@@ -240,7 +241,8 @@ def table1_markdown(
     lines.append("")
     lines.append(
         f"Constrained to {g_text}; gamma = {_fmt(result.gamma)}"
-        f"{' (at an end of its search range)' if result.gamma_at_bound else ''}, "
+        f"{' (at an end of its search range)' if result.gamma_at_bound else ''}"
+        f"{_gamma_interval(result)}, "
         f"lambda = {_fmt(result.lambda_)}; records blurred by the camera's line spread, sd "
         f"{_fmt(result.blur_sigma_mm)} mm (fit.blur: {result.blur_mode}). Bold: a channel whose status is "
         "not ok (below)."
@@ -273,6 +275,20 @@ def table1_markdown(
     if provenance is not None:
         lines += ["", provenance_markdown(provenance).rstrip("\n")]
     return "\n".join(lines) + "\n"
+
+
+def _gamma_interval(result: MeasurementResult) -> str:
+    """`` +- sd (interval [lo, hi] at the confidence), propagated into every channel's intervals`` where
+    gamma's sd is known."""
+    sd = result.gamma_sd
+    if not sd == sd:
+        return ""
+    z = float(stats.norm.ppf(0.5 + 0.5 * result.confidence))
+    lo, hi = result.gamma - z * sd, result.gamma + z * sd
+    return (
+        f" +- {_fmt(sd)} ({_fmt(100 * result.confidence)} % interval [{_fmt(lo)}, {_fmt(hi)}], from the summed "
+        "statistic's curvature; in every channel's intervals)"
+    )
 
 
 def provenance_markdown(p: Provenance) -> str:

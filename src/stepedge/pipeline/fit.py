@@ -193,6 +193,7 @@ def fit_material_stage(rule: Rule) -> None:
         at_global_gamma_and_g(config.fit, glob),
         extra_status=extra,
         g_uncertainty=(glob.g_lo, glob.g_hi, glob.g_best) if glob.g_mode == "select" else None,
+        gamma_sd_value=glob.gamma_sd if glob.gamma_sd == glob.gamma_sd else None,
     )
     res = MaterialFit(material=material, at=GlobalFitValues.of(glob), constrained=res.constrained, free=res.free)
     (coeffs,) = quadratic_coefficients(prepared, [meas])
