@@ -11,14 +11,13 @@ import pytest
 from synthetic_dictionary import WHITE_RGB, make_dictionary, pixel_centres_mm, synthetic_profiles
 
 from stepedge.config import GradientSettings
+from stepedge.fit.budget import dominant_uncertainty, uncertainty_shares
 from stepedge.fit.chi2 import (
     channel_data,
     chi2_at,
     dictionary_spread,
-    dominant_uncertainty,
     grid_chi2,
     theta_axes,
-    uncertainty_shares,
 )
 from stepedge.fit.search import prepare_dictionary
 
@@ -196,14 +195,14 @@ def test_uncertainty_shares_split_the_estimates_variance_and_name_the_largest_te
 
 def _det_finv(prepared, data, theta, scale):
     """det (J^T C^-1 J)^-1 of the linearised fit with budget terms' variances scaled by ``scale``."""
-    from stepedge.fit.chi2 import _model_profiles
+    from stepedge.fit.chi2 import model_profiles
 
     cols = []
     for ax in (1, 2):
         lo, hi = theta.copy(), theta.copy()
         lo[ax] -= 1e-3
         hi[ax] += 1e-3
-        b = _model_profiles(prepared, data, np.stack([lo, hi]))
+        b = model_profiles(prepared, data, np.stack([lo, hi]))
         cols.append(((b[1] - b[0]) / 2e-3).reshape(-1))
     jac = np.stack(cols, axis=1)
     from stepedge.fit.chi2 import medium_at

@@ -56,9 +56,7 @@ __all__ = [
     "medium_at",
     "theta_bounds",
     "dof",
-    "NOISE_TERMS",
-    "uncertainty_shares",
-    "dominant_uncertainty",
+    "model_profiles",
 ]
 
 #: The reported quantities, each an interval and a refined value.
@@ -549,73 +547,10 @@ def chi2_at(prepared: PreparedDictionary, data: ChannelData, theta: np.ndarray) 
     return out
 
 
-#: What each term of the statistic's covariance is called in a channel's uncertainty shares.
-NOISE_TERMS = ("noise", "dictionary")
-
-
-def _model_profiles(prepared: PreparedDictionary, data: ChannelData, theta: np.ndarray) -> np.ndarray:
+def model_profiles(prepared: PreparedDictionary, data: ChannelData, theta: np.ndarray) -> np.ndarray:
     """The continuous model's profiles (S, n_t, px) at points ``theta`` (S, 3) (:func:`_interpolation`)."""
     recs, w, _ = _interpolation(prepared, theta)
     s = recs.shape[0]
     rf, wf = recs.reshape(s, -1), w.reshape(s, -1)
     c = data.channel_index
     return np.stack([np.einsum("sk,skp->sp", wf, prepared.profiles[ti, c][rf]) for ti in data.t_idx], axis=1)
-
-
-def uncertainty_shares(prepared: PreparedDictionary, data: ChannelData, theta: np.ndarray) -> dict[str, float]:
-    """How much each term of the statistic's covariance contributes to the uncertainty of the channel's
-    estimate of (log mu, logit alpha) at ``theta`` (g held): with ``J`` the continuous model's
-    derivatives there, ``C`` the whole covariance of the stacked residual and ``C_X`` one term of it,
-    term X's share is ``tr(F^-1 J^T C^-1 C_X C^-1 J)``, ``F = J^T C^-1 J``: the elasticity of the
-    linearised fit's generalised variance ``det F^-1`` to that term's variance (a term 1 % larger makes it
-    ``share`` % larger), so the largest share names what, improved, narrows the interval most. The
-    shares do not depend on how the parameters are written and sum to 2; a term so large that the fit
-    projects its direction out has a small share (improving it a little changes nothing).
-    Terms: ``noise`` (the measurement's, ``gamma^2 sigma^2``), ``dictionary`` (the records' Monte Carlo
-    error, low-rank and per pixel), and each parameter of the setup's budget (``thickness`` every
-    sample's together)."""
-    th = np.clip(np.asarray(theta, dtype=np.float64).reshape(3), *np.array(theta_bounds(prepared)).T)
-    bounds = np.array(theta_bounds(prepared))
-    n_t, n_p = data.a.shape
-    cols = []
-    for ax in (1, 2):
-        h = 1e-3
-        lo, hi = th.copy(), th.copy()
-        lo[ax] = max(th[ax] - h, bounds[ax, 0])
-        hi[ax] = min(th[ax] + h, bounds[ax, 1])
-        b = _model_profiles(prepared, data, np.stack([lo, hi]))
-        cols.append(((b[1] - b[0]) / max(hi[ax] - lo[ax], 1e-12)).reshape(-1))
-    jac = np.stack(cols, axis=1)  # (n_t px, 2)
-    record = prepared.record_index(medium_at(th))
-    c = data.channel_index
-    noise = np.zeros((n_t * n_p, n_t * n_p))
-    mc = np.zeros_like(noise)
-    noise_var = data.noise_var if data.noise_var is not None else 1.0 / data.weights
-    for j, ti in enumerate(data.t_idx):
-        blk = slice(j * n_p, (j + 1) * n_p)
-        b = prepared.profiles[ti, c, record]
-        v0, v01, v1 = (float(x) for x in prepared.error_cov[ti, c, record])
-        basis = np.stack([np.ones(n_p), b - b.mean()], axis=1)
-        noise[blk, blk] = np.diag(noise_var[j])
-        mc[blk, blk] = (
-            np.diag(1.0 / data.weights[j] - noise_var[j]) + basis @ np.array([[v0, v01], [v01, v1]]) @ basis.T
-        )
-    terms = {"noise": noise, "dictionary": mc}
-    if data.has_budget:
-        u = data.budget.transpose(1, 0, 2).reshape(data.budget.shape[1], -1)  # (k, n_t px)
-        for name in dict.fromkeys(data.budget_names):
-            pick = u[[i for i, n in enumerate(data.budget_names) if n == name]]
-            terms[name] = pick.T @ pick
-    cov = sum(terms.values())
-    cj = np.linalg.solve(cov, jac)  # C^-1 J
-    fisher = jac.T @ cj
-    if not np.all(np.isfinite(fisher)) or abs(np.linalg.det(fisher)) <= 0:
-        return {k: float("nan") for k in terms}
-    finv = np.linalg.inv(fisher)
-    return {k: float(np.trace(finv @ (cj.T @ v @ cj))) for k, v in terms.items()}
-
-
-def dominant_uncertainty(shares: dict[str, float]) -> str:
-    """The term with the largest share (:func:`uncertainty_shares`), or ``""`` when none is known."""
-    known = {k: v for k, v in shares.items() if np.isfinite(v)}
-    return max(known, key=known.get) if known else ""

@@ -36,14 +36,8 @@ from threadpoolctl import threadpool_limits
 
 from stepedge.capture.profiles import Profiles
 from stepedge.config import FitSettings
-from stepedge.fit.chi2 import (
-    ChannelData,
-    channel_data,
-    dictionary_spread,
-    dof,
-    grid_chi2,
-    uncertainty_shares,
-)
+from stepedge.fit.budget import gamma_sd, thickness_sd, uncertainty_shares
+from stepedge.fit.chi2 import ChannelData, channel_data, dictionary_spread, dof, grid_chi2
 from stepedge.fit.distance import estimate_noise_sigma
 from stepedge.fit.flatness import FlatnessReport, assess_flatness
 from stepedge.fit.intervals import GRange, chi2_threshold
@@ -290,55 +284,6 @@ def _g_index(prepared: PreparedDictionary, g_curve: np.ndarray, settings: FitSet
     if hit.size == 0:
         raise ValueError(f"fit.g.value {settings.g.value} is not a dictionary g ({list(prepared.g)})")
     return int(hit[0])
-
-
-def thickness_sd(prepared: PreparedDictionary, meas: Profiles) -> np.ndarray:
-    """The sd of each of a measurement's sample thicknesses (mm): the sample sheet's
-    ``thickness_sd_mm`` where the measurement carries one, else ``setup.uncertainty.thickness_mm``."""
-    given = getattr(meas, "thickness_sd_mm", None)
-    out = np.full(len(meas.thickness_mm), prepared.thickness_sd_mm)
-    if given is not None:
-        values = np.array([np.nan if v is None else float(v) for v in np.ravel(given)])
-        out = np.where(np.isfinite(values), values, out)
-    return out
-
-
-#: The step (relative) either side of the selected gamma at which the summed statistic is profiled for
-#: gamma's own uncertainty, and the best records per channel it is profiled over.
-GAMMA_PROFILE_STEP = 0.005
-GAMMA_PROFILE_RECORDS = 4096
-
-
-def gamma_sd(prepared: PreparedDictionary, channels: Sequence[_Channel], gamma: float) -> float:
-    """Gamma's own standard deviation (Eq. 3's estimate): the summed statistic of every channel, each at
-    its best record (profiled over its ``GAMMA_PROFILE_RECORDS`` best at the selected gamma), at gamma
-    and gamma (1 +- ``GAMMA_PROFILE_STEP``), a parabola through the three, and ``sqrt(2 / curvature)``
-    (the change of gamma that raises the summed statistic by 1). NaN where the curvature is not positive."""
-    if not channels:
-        return float("nan")
-    h = GAMMA_PROFILE_STEP * gamma
-    sums = []
-    for step in (-h, 0.0, h):
-        total = 0.0
-        for ch in channels:
-            if step == 0.0:
-                total += float(ch.grid.min())
-                continue
-            keep = np.argsort(ch.grid)[:GAMMA_PROFILE_RECORDS]
-            data = channel_data(
-                prepared,
-                ch.c,
-                ch.t_idx,
-                ch.meas.values[:, ch.c],
-                ch.sigma[:, ch.c],
-                gamma + step,
-                ch.free_best,
-                thickness_sd_mm=thickness_sd(prepared, ch.meas),
-            )
-            total += float(grid_chi2(prepared, data, keep).min())
-        sums.append(total)
-    curvature = (sums[0] + sums[2] - 2.0 * sums[1]) / (h * h)
-    return float(np.sqrt(2.0 / curvature)) if curvature > 0 else float("nan")
 
 
 def _prepare_channels(

@@ -191,12 +191,9 @@ def prepare_dictionary(
     """Rearrange a dictionary (t, g, mu, alpha, channel, pixel) and precompute its gradients once.
 
     Gradients are estimated per record with the same estimator that is applied to measured profiles.
-    ``derivatives`` (t, g, mu, alpha, parameter, channel, pixel) are the records' derivatives with
-    respect to the setup parameters ``derivative_parameters``, kept as given (only the reference
-    records' are read); ``setup_sd`` the sd of each (one per channel, or one for all) and
-    ``thickness_sd_mm`` the default sd of a sample's thickness: the setup's uncertainty budget
-    (:meth:`PreparedDictionary.budget_columns`), the derivatives blurred as the records were
-    (``derivative_blur_mm``, the camera's line spread).
+    The setup's budget (:meth:`PreparedDictionary.budget_columns`): ``derivatives`` (t, g, mu, alpha,
+    parameter, channel, pixel) with respect to ``derivative_parameters`` (kept as given), ``setup_sd``
+    the sd of each, ``thickness_sd_mm`` a thickness's default sd, ``derivative_blur_mm`` the records' blur.
     """
     if error_sharing not in ("path_set", "record"):
         raise ValueError(f"error_sharing must be 'path_set' or 'record', got {error_sharing!r}")
@@ -247,23 +244,27 @@ def prepare_dictionary(
         squared=profiles * profiles,
         means=profiles.mean(axis=-1),
         error_sharing=error_sharing,
-        derivatives=_checked_derivatives(derivatives, derivative_parameters, expected),
-        derivative_parameters=tuple(str(p) for p in derivative_parameters),
-        setup_sd={str(k): np.asarray(v, dtype=np.float64) for k, v in (setup_sd or {}).items()},
+        **_budget_fields(derivatives, derivative_parameters, setup_sd, expected),
         thickness_sd_mm=float(thickness_sd_mm),
         derivative_blur_mm=float(derivative_blur_mm),
     )
 
 
-def _checked_derivatives(
-    derivatives: np.ndarray | None, parameters: Sequence[str], expected: tuple
-) -> np.ndarray | None:
-    if derivatives is None:
-        return None
+def _budget_fields(
+    derivatives: np.ndarray | None,
+    parameters: Sequence[str],
+    setup_sd: Mapping[str, Sequence[float] | float] | None,
+    expected: tuple,
+) -> dict[str, object]:
+    """The derivatives (checked against the records' shape), their parameters and the sds."""
     want = expected[:4] + (len(parameters),) + expected[4:]
-    if np.shape(derivatives) != want:
+    if derivatives is not None and np.shape(derivatives) != want:
         raise ValueError(f"dictionary derivatives have shape {np.shape(derivatives)}, expected {want}")
-    return derivatives
+    return {
+        "derivatives": derivatives,
+        "derivative_parameters": tuple(str(p) for p in parameters),
+        "setup_sd": {str(k): np.asarray(v, dtype=np.float64) for k, v in (setup_sd or {}).items()},
+    }
 
 
 def validate_measurement(prepared: PreparedDictionary, measurement: Profiles) -> np.ndarray:

@@ -187,9 +187,7 @@ def write_store(
     error along ``[1, s]``, :mod:`stepedge.render.mc_error`), ``nan_samples`` (t, g, mu, alpha), the coordinate
     arrays of :data:`stepedge.render.dictionary.DIMENSIONS` with their units, every chunk with a CRC32C
     (:data:`CODECS`) and written even when it holds only the fill value, and ``attrs`` with the
-    integrity manifest (:func:`store_manifest`) and ``complete: true`` last. ``derivatives`` (t, g, mu,
-    alpha, parameter, channel, pixel), where given, are the records' derivatives with respect to the
-    setup parameters ``derivative_parameters`` (:data:`DERIVATIVES`, chunked by (t, g) as the records)."""
+    integrity manifest (:func:`store_manifest`) and ``complete: true`` last (derivatives too)."""
     import zarr
 
     shape = records.shape
@@ -222,24 +220,7 @@ def write_store(
         )
         a[...] = error_cov
         a.attrs["coefficients"] = ["var c0", "cov(c0, c1)", "var c1"]
-        if derivatives is not None:
-            if derivatives.shape != (*shape[:4], len(derivative_parameters), *shape[4:]):
-                raise ValueError(
-                    f"derivatives have shape {derivatives.shape} for {len(derivative_parameters)} parameters"
-                )
-            a = root.create_array(
-                DERIVATIVES,
-                shape=derivatives.shape,
-                dtype="float32",
-                chunks=(1, 1, *derivatives.shape[2:]),
-                dimension_names=(*DIMENSIONS[:4], "parameter", *DIMENSIONS[4:]),
-                fill_value=np.nan,
-                config=every_chunk,
-                **codecs,
-            )
-            a[...] = derivatives
-            a.attrs["parameters"] = list(derivative_parameters)
-            a.attrs["units"] = "reflectance factor per unit of the parameter (thickness, gel_thickness: per mm)"
+        _write_derivatives(root, derivatives, derivative_parameters, shape, codecs, every_chunk)
         a = root.create_array(
             "nan_samples",
             shape=shape[:4],
@@ -270,6 +251,36 @@ def write_store(
         root.attrs["integrity"] = {"algorithm": "sha256", "codecs": CODECS, "files": files}
         root.attrs["content_sha256"] = _manifest_digest(files)
         root.attrs["complete"] = True  # last: a store without it is refused
+
+
+def _write_derivatives(
+    root: Any,
+    derivatives: np.ndarray | None,
+    derivative_parameters: tuple[str, ...],
+    shape: tuple[int, ...],
+    codecs: dict[str, Any],
+    every_chunk: dict[str, Any],
+) -> None:
+    """The store's :data:`DERIVATIVES` array (t, g, mu, alpha, parameter, channel, pixel), where given: the
+    records' derivatives with respect to the setup parameters ``derivative_parameters``, chunked by (t, g)
+    as the records."""
+    if derivatives is None:
+        return
+    if derivatives.shape != (*shape[:4], len(derivative_parameters), *shape[4:]):
+        raise ValueError(f"derivatives have shape {derivatives.shape} for {len(derivative_parameters)} parameters")
+    a = root.create_array(
+        DERIVATIVES,
+        shape=derivatives.shape,
+        dtype="float32",
+        chunks=(1, 1, *derivatives.shape[2:]),
+        dimension_names=(*DIMENSIONS[:4], "parameter", *DIMENSIONS[4:]),
+        fill_value=np.nan,
+        config=every_chunk,
+        **codecs,
+    )
+    a[...] = derivatives
+    a.attrs["parameters"] = list(derivative_parameters)
+    a.attrs["units"] = "reflectance factor per unit of the parameter (thickness, gel_thickness: per mm)"
 
 
 def store_manifest(path: str | Path) -> dict[str, str]:

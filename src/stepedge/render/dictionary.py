@@ -31,7 +31,8 @@ from stepedge.io import import_closure, source_hash
 from stepedge.medium import GridPoint
 from stepedge.progress import Progress
 from stepedge.provenance import json_sha256
-from stepedge.render.fastpath import ALBEDO_PARAMETERS, DERIVATIVE_STEPS, FastRenderer, events_per_path
+from stepedge.render.derivatives import ALBEDO_PARAMETERS, DERIVATIVE_STEPS
+from stepedge.render.fastpath import FastRenderer, events_per_path
 from stepedge.render.scene import KernelCensus
 from stepedge.render.volpath import RecordRenderer
 from stepedge.seeds import record_seed, set_seed

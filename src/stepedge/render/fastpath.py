@@ -63,7 +63,6 @@ of ``render.paths_per_set / render.passes`` paths, each with its own seed.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -75,6 +74,7 @@ from scipy import sparse
 from stepedge.config import RenderSettings, Setup
 from stepedge.medium import Medium
 from stepedge.render import microfacet
+from stepedge.render.derivatives import SetupDerivatives
 from stepedge.render.mc_error import pass_statistics
 from stepedge.render.scene import interface_bsdf, light_dict, medium_dict, reflector_bsdf, select_variant
 from stepedge.render.setup import Interface, stack_interfaces, white_reference
@@ -88,51 +88,7 @@ __all__ = [
     "FastRenderer",
     "accumulate",
     "events_per_path",
-    "ALBEDO_PARAMETERS",
-    "DERIVATIVE_STEPS",
-    "perturbed_setup",
 ]
-
-#: The reflector albedo derivatives, free from every path set: channel c's is with respect to band c's albedo.
-ALBEDO_PARAMETERS = ("reflector_white", "reflector_black")
-
-#: The step of each geometric derivative's central difference (``thickness`` and ``gel_thickness`` in
-#: mm); the albedos' are exact (:func:`accumulate`), their step 0.
-DERIVATIVE_STEPS = {
-    "reflector_white": 0.0,
-    "reflector_black": 0.0,
-    "thickness": 5e-3,
-    "gel_thickness": 5e-3,
-    "gel_ior": 1e-2,
-    "sample_ior": 1e-2,
-    "sample_roughness": 1e-2,
-}
-
-
-def perturbed_setup(setup: Setup, name: str, delta: float) -> Setup:
-    """The stack with the geometric parameter ``name`` (not ``thickness``, a grid axis) moved by ``delta``."""
-    if name == "gel_thickness":
-        return dataclasses.replace(
-            setup, gel=dataclasses.replace(setup.gel, thickness_mm=setup.gel.thickness_mm + delta)
-        )
-    if name == "gel_ior":
-        return dataclasses.replace(setup, gel=dataclasses.replace(setup.gel, ior=setup.gel.ior + delta))
-    if name == "sample_ior":
-        return dataclasses.replace(setup, sample=dataclasses.replace(setup.sample, ior=setup.sample.ior + delta))
-    if name == "sample_roughness":
-        rough = setup.sample.roughness + delta
-        return dataclasses.replace(setup, sample=dataclasses.replace(setup.sample, roughness=rough))
-    raise ValueError(f"no geometric setup parameter {name!r}")
-
-
-def difference_sides(setup: Setup, name: str) -> tuple[float, float]:
-    """The (minus, plus) offsets of ``name``'s difference: central, but one-sided (0, step) at a
-    roughness below its step (a roughness cannot be negative)."""
-    h = DERIVATIVE_STEPS[name]
-    if name == "sample_roughness" and setup.sample.roughness < h:
-        return 0.0, h
-    return -h, h
-
 
 #: The interfaces a tracer's stack has for a sample thickness (mm), bottom to top
 Stack = Callable[[Setup, float], tuple[Interface, ...]]
@@ -433,6 +389,52 @@ class FastTracer:
         return PathSet(weight=w, k=kk, hit_path=hl[order], hit_x=hx[order], n_paths=n - nan_paths, nan_paths=nan_paths)
 
 
+def _factor_derivatives(
+    b: np.ndarray, wc: np.ndarray, expo: np.ndarray, base: np.ndarray, g_i: np.ndarray, g_j: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """d/dw and d/db (bands, groups) of the groups' factors ``b**i w**j (w - b)`` and, for a base term,
+    ``b**n`` (n = i): each exponent times one power less."""
+    with np.errstate(under="ignore"):
+        pb = np.power(b[:, None], expo[None, :])
+        pw = np.power(wc[:, None], expo[None, :])
+        pb_less = expo[None, :] * np.power(b[:, None], np.maximum(expo - 1.0, 0.0)[None, :])
+        pw_less = expo[None, :] * np.power(wc[:, None], np.maximum(expo - 1.0, 0.0)[None, :])
+        d_white = np.where(base[None, :], 0.0, pb[:, g_i] * (pw_less[:, g_j] * (wc - b)[:, None] + pw[:, g_j]))
+        d_black = np.where(
+            base[None, :], pb_less[:, g_i], pw[:, g_j] * (pb_less[:, g_i] * (wc - b)[:, None] - pb[:, g_i])
+        )
+    return d_white, d_black
+
+
+def _terms(ps: PathSet, live: np.ndarray, pixels: int, width_mm: float) -> tuple[np.ndarray, ...]:
+    """The terms of :func:`accumulate` (base terms of the live paths, then the hits' breakpoints): their
+    factor ids, columns, weights and scattering counts, with the exponent bound ``ne`` and ``nb``."""
+    h = width_mm / pixels
+    n_hits = np.bincount(ps.hit_path, minlength=ps.weight.size)
+    # hits are sorted by path, then offset ascending: the hit at position pos of its path's n has
+    # rank r = n - pos counted from the largest offset, so its exponents are (n - r, r - 1) = (pos, n - 1 - pos)
+    pos = np.arange(ps.hit_path.size) - (np.cumsum(n_hits) - n_hits)[ps.hit_path]
+    n_of_hit = n_hits[ps.hit_path]
+    u = (-ps.hit_x + 0.5 * width_mm) / h
+    q = np.floor(u)
+    f = u - q
+    q = q.astype(np.int64)
+    wh = ps.weight[ps.hit_path]
+    inside = (q >= 0) & (q < pixels) & (wh != 0.0)
+    keep = inside | ((q < 0) & (wh != 0.0))  # a breakpoint left of the record raises every pixel
+    n_live = n_hits[live]
+    # factor ids: n for a base term b**n, ne + i * ne + j for a hit's exponent pair (i, j)
+    ne = int(max(n_of_hit.max(initial=0), n_live.max(initial=0))) + 1
+    hit_id = ne + pos * ne + (n_of_hit - 1 - pos)
+    nb = pixels + 1  # columns: 0..pixels the cumulated part (0: base and left hits), then pixels direct ones
+    factor_id = np.concatenate([n_live, hit_id[keep], hit_id[inside]])
+    column = np.concatenate([np.zeros(live.size, np.int64), np.maximum(q + 1, 0)[keep], nb + q[inside]])
+    weight = np.concatenate([ps.weight[live], wh[keep], (wh * (1.0 - f))[inside]])
+    k_hit = ps.k[ps.hit_path]
+    ks = np.concatenate([ps.k[live], k_hit[keep], k_hit[inside]])
+    return factor_id, column, weight, ks, ne, nb
+
+
 def accumulate(
     ps: PathSet,
     alphas: Sequence[float],
@@ -471,29 +473,8 @@ def accumulate(
     if ps.n_paths == 0 or live.size == 0:
         zero = np.zeros((alphas.size, n_ch, pixels))
         return (zero, zero.copy(), zero.copy()) if albedo_derivatives else zero
-    h = width_mm / pixels
-    n_hits = np.bincount(ps.hit_path, minlength=ps.weight.size)
-    # hits are sorted by path, then offset ascending: the hit at position pos of its path's n has
-    # rank r = n - pos counted from the largest offset, so its exponents are (n - r, r - 1) = (pos, n - 1 - pos)
-    pos = np.arange(ps.hit_path.size) - (np.cumsum(n_hits) - n_hits)[ps.hit_path]
-    n_of_hit = n_hits[ps.hit_path]
-    u = (-ps.hit_x + 0.5 * width_mm) / h
-    q = np.floor(u)
-    f = u - q
-    q = q.astype(np.int64)
-    wh = ps.weight[ps.hit_path]
-    inside = (q >= 0) & (q < pixels) & (wh != 0.0)
-    keep = inside | ((q < 0) & (wh != 0.0))  # a breakpoint left of the record raises every pixel
-    n_live = n_hits[live]
-    # factor ids: n for a base term b**n, ne + i * ne + j for a hit's exponent pair (i, j)
-    ne = int(max(n_of_hit.max(initial=0), n_live.max(initial=0))) + 1
-    hit_id = ne + pos * ne + (n_of_hit - 1 - pos)
-    nb = pixels + 1  # columns: 0..pixels the cumulated part (0: base and left hits), then pixels direct ones
-    factor_id = np.concatenate([n_live, hit_id[keep], hit_id[inside]])
-    column = np.concatenate([np.zeros(live.size, np.int64), np.maximum(q + 1, 0)[keep], nb + q[inside]])
-    weight = np.concatenate([ps.weight[live], wh[keep], (wh * (1.0 - f))[inside]])
-    k_hit = ps.k[ps.hit_path]
-    k_vals, k_inv = np.unique(np.concatenate([ps.k[live], k_hit[keep], k_hit[inside]]), return_inverse=True)
+    factor_id, column, weight, ks, ne, nb = _terms(ps, live, pixels, width_mm)
+    k_vals, k_inv = np.unique(ks, return_inverse=True)
     n_ids = ne * (ne + 1)
     group_key, group_inv = np.unique(column * n_ids + factor_id, return_inverse=True)  # sorted by column
     with np.errstate(under="ignore"):
@@ -525,16 +506,7 @@ def accumulate(
     mean = weigh(factor)
     if not albedo_derivatives:
         return mean
-    # d/dw and d/db of b**i w**j (w - b) and of the base term b**n (n = i), exponent times one power less
-    with np.errstate(under="ignore"):
-        pb_less = expo[None, :] * np.power(b[:, None], np.maximum(expo - 1.0, 0.0)[None, :])
-        pw_less = expo[None, :] * np.power(wc[:, None], np.maximum(expo - 1.0, 0.0)[None, :])
-        d_white = np.where(base[None, :], 0.0, pb[:, g_i] * (pw_less[:, g_j] * (wc - b)[:, None] + pw[:, g_j]))
-        d_black = np.where(
-            base[None, :],
-            pb_less[:, g_i],
-            pw[:, g_j] * (pb_less[:, g_i] * (wc - b)[:, None] - pb[:, g_i]),
-        )
+    d_white, d_black = _factor_derivatives(b, wc, expo, base, g_i, g_j)
     return mean, weigh(d_white), weigh(d_black)
 
 
@@ -543,9 +515,9 @@ class FastRenderer:
 
     ``derivatives`` names the setup parameters whose record derivatives each set also yields
     (alpha, parameter, channel, pixel), every one from the same pass seeds as the records (common
-    random numbers): the reflector albedos' (:data:`ALBEDO_PARAMETERS`) exactly from the records' own
-    paths (:func:`accumulate`'s ``albedo_derivatives``); a geometric one's from two more traces per
-    pass, at the parameter moved by +-step (:data:`DERIVATIVE_STEPS`, :func:`difference_sides`). The
+    random numbers, :mod:`stepedge.render.derivatives`): the reflector albedos' exactly from the
+    records' own paths (:func:`accumulate`'s ``albedo_derivatives``); a geometric one's from two more
+    traces per pass, at the parameter moved by +-step. The
     records themselves are what they are without derivatives, byte for byte."""
 
     def __init__(
@@ -557,67 +529,12 @@ class FastRenderer:
         self.alphas = tuple(float(a) for a in alphas)
         self.variant = self.tracer.variant
         self.derivatives = tuple(derivatives)
-        unknown = [d for d in self.derivatives if d not in DERIVATIVE_STEPS]
-        if unknown:
-            raise ValueError(f"no record derivative for setup parameter(s) {unknown}")
-        self._sides: dict[str, tuple[float, float]] = {}
-        self._tracers: dict[str, tuple[FastTracer | None, FastTracer | None]] = {}
-        for name in self.derivatives:
-            if name in ALBEDO_PARAMETERS:
-                continue
-            if name == "thickness":
-                self._sides[name] = (-DERIVATIVE_STEPS[name], DERIVATIVE_STEPS[name])
-                continue
-            lo, hi = difference_sides(setup, name)
-            self._sides[name] = (lo, hi)
-            self._tracers[name] = tuple(
-                None if d == 0.0 else FastTracer(perturbed_setup(setup, name, d), settings) for d in (lo, hi)
-            )
+        self._derivatives = SetupDerivatives(setup, settings, self.derivatives, FastTracer)
 
-    def _accumulate(self, ps: PathSet, white: np.ndarray, black: np.ndarray) -> np.ndarray:
-        rec = self.setup.record
-        return accumulate(ps, self.alphas, black, white, rec.pixels, rec.width_mm)
-
-    def _pass_derivatives(
-        self,
-        ps: PathSet,
-        mean: np.ndarray,
-        albedo: dict[str, np.ndarray],
-        seed: int,
-        per_pass: int,
-        t_mm: float,
-        g: float,
-        mu_per_mm: float,
-    ) -> np.ndarray:
-        """One pass's derivatives (alpha, parameter, channel, pixel) of the records ``mean`` of ``ps``."""
-        refl = self.setup.reflector
-        white = np.asarray(refl.white_albedo, np.float64)
-        black = np.asarray(refl.black_albedo, np.float64)
-        out = np.empty((mean.shape[0], len(self.derivatives), *mean.shape[1:]))
-        alpha_max = max(self.alphas)
-        for i, name in enumerate(self.derivatives):
-            if name in ALBEDO_PARAMETERS:
-                out[:, i] = albedo[name]
-                continue
-            lo, hi = self._sides[name]
-            sides = []
-            for k, d in enumerate((lo, hi)):
-                if d == 0.0:
-                    sides.append(mean)
-                    continue
-                if name == "thickness":
-                    hits = self.tracer._hits_per_lane  # the records' tracer sizes its hit buffer by its last trace
-                    self.tracer.update(t_mm=t_mm + d, g=g, mu_per_mm=mu_per_mm)
-                    side = self.tracer.trace(seed, per_pass, alpha_max)
-                    self.tracer.update(t_mm=t_mm, g=g, mu_per_mm=mu_per_mm)
-                    self.tracer._hits_per_lane = hits
-                else:
-                    tracer = self._tracers[name][k]
-                    tracer.update(t_mm=t_mm, g=g, mu_per_mm=mu_per_mm)
-                    side = tracer.trace(seed, per_pass, alpha_max)
-                sides.append(self._accumulate(side, white, black))
-            out[:, i] = (sides[1] - sides[0]) / (hi - lo)
-        return out
+    def _accumulate(self, ps: PathSet) -> np.ndarray:
+        """The records of ``ps`` at the setup's albedos."""
+        rec, refl = self.setup.record, self.setup.reflector
+        return accumulate(ps, self.alphas, refl.black_albedo, refl.white_albedo, rec.pixels, rec.width_mm)
 
     def render_set(self, *, t_mm: float, g: float, mu_per_mm: float, seed: int) -> SetResult:
         """The records of one path set: every alpha of the renderer's axis at (t_mm, g, mu_per_mm), with
@@ -640,7 +557,14 @@ class FastRenderer:
                 means.append(mean)
                 albedo = {"reflector_white": d_white, "reflector_black": d_black}
                 derivs.append(
-                    self._pass_derivatives(ps, mean, albedo, pass_seed(seed, p), per_pass, t_mm, g, mu_per_mm)
+                    self._derivatives.of_pass(
+                        self.tracer,
+                        self._accumulate,
+                        mean,
+                        albedo,
+                        (pass_seed(seed, p), per_pass, max(self.alphas)),
+                        (t_mm, g, mu_per_mm),
+                    )
                 )
             else:
                 means.append(
