@@ -30,10 +30,10 @@ GRID = {
 }
 
 
-def _derivatives() -> np.ndarray:
+def _derivatives(grid=GRID) -> np.ndarray:
     """(t, g, mu, alpha, parameter, channel, px): d/dt and d/d(white albedo) of the analytic model."""
     x = pixel_centres_mm(N_PIXEL)
-    tt, gg, mm, aa = np.meshgrid(*GRID.values(), indexing="ij")
+    tt, gg, mm, aa = np.meshgrid(*grid.values(), indexing="ij")
     out = np.empty(tt.shape + (2, 3, N_PIXEL))
     h = 1e-4
     for c in range(3):
@@ -213,3 +213,60 @@ def _det_finv(prepared, data, theta, scale):
     for i, name in enumerate(data.budget_names):
         cov = cov + (scale.get(name, 1.0) - 1.0) * np.outer(u[i], u[i])
     return 1.0 / np.linalg.det(jac.T @ np.linalg.solve(cov, jac))
+
+
+def test_a_thickness_off_by_its_sd_is_covered_with_the_budget_and_missed_without():
+    """Truth rendered (the analytic model) at each sample's thickness drawn from its sd, the fit given the
+    nominal thickness: the records consistent with the data (the statistic within the intervals'
+    threshold, :func:`stepedge.fit.intervals.chi2_threshold`) hold the true medium in at least 90 % of
+    200 draws with the budget (the lower 95 % binomial bound above 0.85), and in 20 fewer or more without it
+    (198 and 157 of 200 at this seed)."""
+    from scipy import stats
+
+    from stepedge.fit.intervals import chi2_threshold
+
+    grid = {
+        "t_mm": GRID["t_mm"],
+        "g": np.array([0.3]),
+        "mu_per_mm": np.arange(3.5, 5.51, 0.25),
+        "alpha": np.array([0.92, 0.93, 0.94, 0.95, 0.96, 0.97]),
+    }
+    d = make_dictionary(**grid, n_pixel=N_PIXEL, lowrank=True, common="path_set", seed=11, rel_stderr=0.0005)
+    sd_t = 0.02
+    prepared = prepare_dictionary(
+        d.records,
+        t_mm=d.t_mm,
+        g=d.g,
+        mu_per_mm=d.mu_per_mm,
+        alpha=d.alpha,
+        channel=d.channel,
+        x_mm=d.x_mm,
+        stderr=d.stderr,
+        error_cov=d.error_cov,
+        gradient=GradientSettings.from_section(),
+        derivatives=_derivatives(grid),
+        derivative_parameters=("thickness", "reflector_white"),
+        thickness_sd_mm=sd_t,
+    )
+    x = pixel_centres_mm(N_PIXEL)
+    rng = np.random.default_rng(2024)
+    truth = (0, 4, 3)  # g 0.3, mu 4.5, alpha 0.95
+    true_record = int(np.ravel_multi_index(truth, prepared.grid_shape))
+    g_t, mu_t, a_t = grid["g"][truth[0]], grid["mu_per_mm"][truth[1]], grid["alpha"][truth[2]]
+    sigma = np.full((2, N_PIXEL), 0.003)
+    covered = {True: 0, False: 0}
+    n = 200
+    for _ in range(n):
+        t_true = d.t_mm + sd_t * rng.standard_normal(2)
+        meas = synthetic_profiles(x, t_true[:, None], mu_t, a_t, g_t, WHITE_RGB[1])[:, 0]
+        meas = meas + sigma * rng.standard_normal(meas.shape)
+        for budget in (True, False):
+            data = channel_data(prepared, 1, np.arange(2), meas, sigma, 1.0, true_record, thickness_sd_mm=None)
+            if not budget:
+                data = dataclasses.replace(data, budget=None, budget_names=(), cells={})
+            chi = grid_chi2(prepared, data)
+            thr = chi2_threshold(0.95, float(chi.min()), meas.size - 3)[0]
+            covered[budget] += bool(chi[true_record] <= chi.min() + thr)
+    lower = stats.beta.ppf(0.05, covered[True], n - covered[True] + 1)
+    assert covered[True] >= 0.9 * n and lower > 0.85, covered
+    assert covered[False] < covered[True] - 20, covered
