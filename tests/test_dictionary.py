@@ -91,15 +91,20 @@ def test_store_layout_and_round_trip(tmp_path, fast):
     p = grid_point(cfg.grid, 5)
     it, ig, imu, ia = np.unravel_index(5, cfg.grid.shape)
     if fast:
-        res = FastRenderer(cfg.setup, cfg.render, cfg.grid.alpha).render_set(
+        params = ("reflector_white", "reflector_black", "thickness")  # the default budget's
+        assert d.derivative_parameters == params and d.derivatives.shape == (2, 1, 2, 2, 3, 3, 20)
+        assert root["derivatives"].attrs["parameters"] == list(params)
+        res = FastRenderer(cfg.setup, cfg.render, cfg.grid.alpha, params).render_set(
             t_mm=p.t_mm,
             g=p.g,
             mu_per_mm=p.mu_per_mm,
             seed=set_seed(cfg.render.seed, t_mm=p.t_mm, g=p.g, mu_per_mm=p.mu_per_mm),
         )
         assert np.array_equal(res.mean.astype(np.float32), d.records[it, ig, imu])
+        assert np.array_equal(res.derivatives.astype(np.float32), d.derivatives[it, ig, imu])
         assert d.attrs["integrator"] == "fast" and n_shards(cfg) == 2  # 4 path sets, 3 per shard
     else:
+        assert d.derivatives is None and "derivatives" not in root  # volpath renders none
         alone = RecordRenderer(cfg.setup, cfg.render).render(
             t_mm=p.t_mm, medium=p.medium, seed=record_seed(cfg.render.seed, p)
         )
@@ -307,3 +312,21 @@ def test_a_damaged_store_is_refused_naming_what(tmp_path, sound_store, damage, m
     assert (
         store_problem(tmp_path / "absent.zarr") is None and store_problem(_copy(sound_store, tmp_path / "ok")) is None
     )
+
+
+def test_a_damaged_or_missing_derivatives_array_is_refused(tmp_path):
+    cfg = load_config(tiny_data(**FAST))
+    store = tmp_path / "dictionary.zarr"
+    assemble_store(cfg, _render_all(cfg, tmp_path / "shards"), store)
+    assert any(k.startswith("derivatives/c/") for k in verify_store(store)["integrity"]["files"])
+    chunk = sorted((store / "derivatives" / "c").rglob("*"))[-1]
+    data = bytearray(chunk.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    chunk.write_bytes(bytes(data))
+    with pytest.raises(DictionaryError, match="array derivatives, chunk"):
+        verify_store(store)
+    import shutil
+
+    shutil.rmtree(store / "derivatives")
+    with pytest.raises(DictionaryError, match="array derivatives"):
+        open_dictionary(store)
