@@ -231,31 +231,26 @@ def _records_chi2(
     if budget is not None:
         wu = data.weighted_budget[j]  # (k, px)
         bwu = profiles @ wu.T  # (n, k): b^T W u
-        s1u = wu.sum(axis=1)  # (k,)
-        x = np.stack([np.broadcast_to(s1u, bwu.shape), bwu - means[:, None] * s1u], axis=1)  # (n, 2, k)
-        tm = _sigma_kinv(w1, m01, m11, v0, v01, v1)  # (n, 2, 2)
-        y = np.stack([y0, y1], axis=1)
-        q = gam * (wu @ a) - bwu
-        budget[0] = budget[0] + q - np.einsum("nik,nij,nj->nk", x, tm, y)
-        budget[1] = budget[1] - np.einsum("nik,nij,njl->nkl", x, tm, x)
+        s1u = wu.sum(axis=1)  # (k,): row 0 of X = B^T W U, the same for every record
+        x1 = bwu - means[:, None] * s1u  # (n, k): row 1 of X
+        t00, t01, t11 = _sigma_kinv(w1, m01, m11, v0, v01, v1)  # Sigma (I + M Sigma)^-1, symmetric
+        ty0, ty1 = t00 * y0 + t01 * y1, t01 * y0 + t11 * y1  # T y
+        budget[0] = budget[0] + (gam * (wu @ a) - bwu) - (s1u * ty0[:, None] + x1 * ty1[:, None])
+        tx0 = t00[:, None] * s1u + t01[:, None] * x1  # (T X) rows, (n, k)
+        tx1 = t01[:, None] * s1u + t11[:, None] * x1
+        budget[1] = budget[1] - (s1u[None, :, None] * tx0[:, None, :] + x1[:, :, None] * tx1[:, None, :])
     return _woodbury(rwr, y0, y1, w1, m01, m11, v0, v01, v1)
 
 
-def _sigma_kinv(m00, m01, m11, v0, v01, v1) -> np.ndarray:
-    """``Sigma (I + M Sigma)^-1`` (n, 2, 2) of the rank-2 Monte Carlo part (:func:`_woodbury`)."""
+def _sigma_kinv(m00, m01, m11, v0, v01, v1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``Sigma (I + M Sigma)^-1 = (Sigma^-1 + M)^-1`` of the rank-2 Monte Carlo part (:func:`_woodbury`),
+    symmetric: its entries (00, 01, 11)."""
     k00 = 1.0 + m00 * v0 + m01 * v01
     k01 = m00 * v01 + m01 * v1
     k10 = m01 * v0 + m11 * v01
     k11 = 1.0 + m01 * v01 + m11 * v1
     det = k00 * k11 - k01 * k10
-    i00, i01, i10, i11 = k11 / det, -k01 / det, -k10 / det, k00 / det
-    return np.stack(
-        [
-            np.stack([v0 * i00 + v01 * i10, v0 * i01 + v01 * i11], axis=-1),
-            np.stack([v01 * i00 + v1 * i10, v01 * i01 + v1 * i11], axis=-1),
-        ],
-        axis=-2,
-    )
+    return (v0 * k11 - v01 * k10) / det, (v01 * k00 - v0 * k01) / det, (v1 * k00 - v01 * k01) / det
 
 
 def _budget_correction(data: ChannelData, q: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -492,13 +487,16 @@ def _chi2_interpolated(
         mg = mg.reshape(s, -1, 2, 2)
         sigma[:, :2, :2] = (mg @ mg.transpose(0, 1, 3, 2)).sum(axis=1)
         sigma[:, 2, 2] = 1.0
-        total += _woodbury_k(rwr, y, m, sigma)
-        if budget is not None:
-            wu = data.weighted_budget[j]
-            x = bw @ data.budget[j].T  # (S, 3, k): B^T W U
-            tx = sigma @ np.linalg.solve(np.eye(3) + m @ sigma, x)  # Sigma (I + M Sigma)^-1 X
-            budget[0] = budget[0] + res @ wu.T - np.einsum("sik,si->sk", tx, y)
-            budget[1] = budget[1] - np.einsum("sik,sil->skl", x, tx)
+        if budget is None:
+            total += _woodbury_k(rwr, y, m, sigma)
+            continue
+        # one solve for y and X = B^T W U: Sigma (I + M Sigma)^-1 [y, X]
+        x = bw @ data.budget[j].T  # (S, 3, k)
+        tz = sigma @ np.linalg.solve(np.eye(3) + m @ sigma, np.concatenate([y[..., None], x], axis=2))
+        ty, tx = tz[..., 0], tz[..., 1:]
+        total += rwr - (y * ty).sum(axis=1)
+        budget[0] = budget[0] + res @ data.weighted_budget[j].T - (tx * y[..., None]).sum(axis=1)
+        budget[1] = budget[1] - x.transpose(0, 2, 1) @ tx
     if budget is not None:
         total = total - _budget_correction(data, *budget)
     return np.maximum(total, 0.0)
