@@ -54,7 +54,7 @@ from kernels import SceneTracer, stripped_trace  # noqa: E402
 from stepedge.config import load_config  # noqa: E402
 from stepedge.medium import Medium  # noqa: E402
 from stepedge.render import fastpath  # noqa: E402
-from stepedge.render.dictionary import n_shards  # noqa: E402
+from stepedge.render.dictionary import derivative_parameters, n_shards  # noqa: E402
 from stepedge.render.fastpath import FastRenderer, FastTracer, accumulate  # noqa: E402
 from stepedge.render.volpath import RecordRenderer  # noqa: E402
 from stepedge.seeds import pass_seed  # noqa: E402
@@ -218,7 +218,15 @@ def paper_dictionary(args, data, n_set_needed: float) -> None:
     scan_mu = [1.0, 2.0, 4.0, 8.0, 14.0, 20.0, 30.0]
     lanes = r.paths_per_set // r.passes  # the paper's paths per pass, in 4 passes
     scan = dataclasses.replace(r, paths_per_set=4 * lanes, passes=4, threads=args.threads)
-    fr = FastRenderer(cfg.setup, scan, alphas)
+    # the dictionary's record derivatives (setup.uncertainty), their geometric sides on the same share of passes
+    derivs = derivative_parameters(cfg)
+    u = cfg.setup.uncertainty
+    share = u.geometric_passes(r.passes) / r.passes
+    setup = dataclasses.replace(cfg.setup, uncertainty=dataclasses.replace(u, derivative_passes=round(4 * share)))
+    print(
+        f"   with the record derivatives {', '.join(derivs) or 'none'} (geometric sides on {share:.0%} of the passes)"
+    )
+    fr = FastRenderer(setup, scan, alphas, derivs)
     fr.render_set(t_mm=0.5, g=0.4, mu_per_mm=2.0, seed=0)  # kernels compiled outside the timing
     wall, cpu = {}, {}
     for t in grid.t_mm:

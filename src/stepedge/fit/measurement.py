@@ -36,6 +36,7 @@ from threadpoolctl import threadpool_limits
 
 from stepedge.capture.profiles import Profiles
 from stepedge.config import FitSettings
+from stepedge.fit.budget import gamma_sd, thickness_sd, uncertainty_shares
 from stepedge.fit.chi2 import ChannelData, channel_data, dictionary_spread, dof, grid_chi2
 from stepedge.fit.distance import estimate_noise_sigma
 from stepedge.fit.flatness import FlatnessReport, assess_flatness
@@ -292,16 +293,32 @@ def _prepare_channels(
     gamma: float,
     settings: FitSettings,
     lattice: np.ndarray,
+    gamma_sd_value: float | None = None,
 ) -> list[_Channel]:
     """Every channel of one material: its data, grid statistic, dictionary spread and likelihood slices over g."""
     t_idx = validate_measurement(prepared, meas)
     sigma = measurement_sigma(meas, prepared, settings.interval.min_sigma)
+    t_sd = thickness_sd(prepared, meas)
     out = []
     for c in range(objective.shape[0]):
         ch = _Channel(
             meas=meas, c=c, t_idx=t_idx, sigma=sigma, objective=objective[c], free_best=int(np.argmin(objective[c]))
         )
-        ch.data = channel_data(prepared, c, t_idx, meas.values[:, c], sigma[:, c], gamma, ch.free_best)
+        extra = None
+        if gamma_sd_value is not None and np.isfinite(gamma_sd_value) and gamma_sd_value > 0:
+            # r = gamma a - b moves by a d(gamma): gamma's uncertainty is one more column, over the thicknesses
+            extra = (("gamma",), np.asarray(meas.values[:, c], dtype=np.float64)[:, None, :] * gamma_sd_value)
+        ch.data = channel_data(
+            prepared,
+            c,
+            t_idx,
+            meas.values[:, c],
+            sigma[:, c],
+            gamma,
+            ch.free_best,
+            thickness_sd_mm=t_sd,
+            extra_budget=extra,
+        )
         ch.grid = grid_chi2(prepared, ch.data)
         ch.spread = dictionary_spread(prepared, ch.data, int(np.argmin(ch.grid)))
         ch.slices = likelihood_slices(prepared, ch.data, ch.grid, lattice)
@@ -332,6 +349,13 @@ def _channel_fit(
     )
 
 
+def _with_shares(prepared: PreparedDictionary, ch: _Channel, unc: Uncertainty) -> Uncertainty:
+    """The uncertainty with each covariance term's share at its refined estimate (:func:`uncertainty_shares`)."""
+    r = unc.refined
+    theta = np.array([r.g, np.log(r.mu_per_mm), np.log(max(r.alpha, 1e-12) / max(1.0 - r.alpha, 1e-12))])
+    return dataclasses.replace(unc, shares=uncertainty_shares(prepared, ch.data, theta))
+
+
 def _fit_channel(
     prepared: PreparedDictionary,
     ch: _Channel,
@@ -351,7 +375,9 @@ def _fit_channel(
     conf = settings.interval.confidence
     n_dof = dof(ch.data, n_free)
     g_own = g_consistent(lattice, ch.g_likelihood, n_dof, conf, ch.spread) if lattice.size > 1 else ()
-    unc_free = channel_uncertainty(prepared, ch, full, n_dof, conf, conditional=False, extra_g=g_own)
+    unc_free = _with_shares(
+        prepared, ch, channel_uncertainty(prepared, ch, full, n_dof, conf, conditional=False, extra_g=g_own)
+    )
     free = _channel_fit(
         prepared,
         ch,
@@ -364,7 +390,9 @@ def _fit_channel(
     if g_range is None:
         return free, free
     n_dof = dof(ch.data, 2 + (g_range.hi > g_range.lo))
-    unc = channel_uncertainty(prepared, ch, g_range, n_dof, conf, conditional=True, extra_g=g_own[2:])
+    unc = _with_shares(
+        prepared, ch, channel_uncertainty(prepared, ch, g_range, n_dof, conf, conditional=True, extra_g=g_own[2:])
+    )
     return free, _channel_fit(
         prepared, ch, prepared.g_records(g_index), unc, gamma, settings, _status(unc, settings, at_bound, extra)
     )
@@ -399,6 +427,7 @@ def _global_part(
     settings: FitSettings,
     g_uncertainty: tuple[float, float, float] | None,
     with_channels: bool,
+    gamma_sd_value: float | None = None,
 ) -> _GlobalPart:
     """Gamma by Eq. 3, g by Eq. 4 and the g mode's choice (:data:`G_MODES`). ``with_channels``: every
     channel prepared for its fit (its likelihood slices over g); without, only where the global range
@@ -421,9 +450,11 @@ def _global_part(
     lattice = g_lattice(prepared, G_LATTICE_STEPS)
     prepare_all = with_channels or mode == "select"
     channels = {
-        m.material: _prepare_channels(prepared, m, o, gamma, settings, lattice) if prepare_all else []
+        m.material: _prepare_channels(prepared, m, o, gamma, settings, lattice, gamma_sd_value) if prepare_all else []
         for m, o in zip(measurements, objectives)
     }
+    if gamma_sd_value is None and settings.gamma.mode == "search" and prepare_all:
+        gamma_sd_value = gamma_sd(prepared, [c for chs in channels.values() for c in chs], gamma)
     choose = G_MODES[mode] if with_channels or mode in ("select", "fixed") else _g_free
     choice = choose(
         _GContext(
@@ -451,6 +482,7 @@ def _global_part(
         g_best=choice.g_best,
         gamma_at_bound=bool(at_bound),
         confidence=settings.interval.confidence,
+        gamma_sd=float("nan") if gamma_sd_value is None else float(gamma_sd_value),
     )
     return _GlobalPart(glob=glob, gamma_at_bound=bool(at_bound), lattice=lattice, channels=channels, choice=choice)
 
@@ -468,6 +500,7 @@ def fit_measurements(
     settings: FitSettings,
     extra_status: Mapping[tuple[str, str], Sequence[str]] | None = None,
     g_uncertainty: tuple[float, float, float] | None = None,
+    gamma_sd_value: float | None = None,
 ) -> MeasurementResult:
     """The whole measurement: gamma by Eq. 3 (:func:`select_gamma`), g by Eq. 4 (:data:`G_MODES`, by
     ``fit.g.mode``), fits by Eq. 1 constrained and free, each with its intervals, refined estimate and status.
@@ -483,6 +516,10 @@ def fit_measurements(
     g_uncertainty : (lo, hi, best), optional
         With ``fit.g.mode: fixed``, the range of g consistent with a global fit and its best value
         (one material refitted at the global result, :func:`at_global_gamma_and_g`).
+    gamma_sd_value : float, optional
+        Gamma's own standard deviation (a global fit's, :func:`gamma_sd`): it enters every channel's
+        statistic as one more column of the setup's budget (the measured profiles times it). Without
+        it, with gamma searched, it is estimated and reported (``gamma_sd``) but not propagated.
 
     Returns
     -------
@@ -490,7 +527,7 @@ def fit_measurements(
     """
     constrained, free = [], []
     with threadpool_limits(limits=1, user_api="blas"):  # small products: threads only contend
-        part = _global_part(prepared, measurements, settings, g_uncertainty, with_channels=True)
+        part = _global_part(prepared, measurements, settings, g_uncertainty, True, gamma_sd_value)
         extra = _extra_status(measurements, extra_status)
         choice = part.choice
         for m, chs in part.channels.items():

@@ -24,10 +24,11 @@ bound. The result is exact (identical to evaluating every record at every ``gamm
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from stepedge.capture.profiles import Profiles
 from stepedge.config import GradientSettings
@@ -78,6 +79,46 @@ class PreparedDictionary:
     squared: np.ndarray = field(repr=False)
     means: np.ndarray = field(repr=False)
     error_sharing: str = "path_set"
+    derivatives: np.ndarray | None = field(default=None, repr=False)
+    derivative_parameters: tuple[str, ...] = ()
+    setup_sd: Mapping[str, np.ndarray] = field(default_factory=dict)
+    thickness_sd_mm: float = 0.0
+    derivative_blur_mm: float = 0.0
+
+    def budget_columns(
+        self, t_idx: np.ndarray, channel: int, record: int, thickness_sd_mm: Sequence[float] | None = None
+    ) -> tuple[tuple[str, ...], np.ndarray]:
+        """The setup's uncertainty budget of one channel at ``record``: (names, columns (n_t, k, px)),
+        one column per parameter with a derivative and an sd not 0, the derivative times the sd; a
+        sample thickness is one parameter per thickness (its column zero at the others), with
+        ``thickness_sd_mm`` (one per thickness; default :attr:`thickness_sd_mm`)."""
+        t_idx = np.asarray(t_idx)
+        names: list[str] = []
+        cols: list[np.ndarray] = []
+        if self.derivatives is None:
+            return (), np.zeros((t_idx.size, 0, self.x_mm.size))
+        ig, im, ia = np.unravel_index(int(record), self.grid_shape)
+        d = np.asarray(self.derivatives[t_idx, ig, im, ia], dtype=np.float64)  # (n_t, parameter, channel, px)
+        if self.derivative_blur_mm > 0:  # the records' blur (stepedge.fit.blur.blur_records) is linear
+            d = gaussian_filter1d(d, self.derivative_blur_mm / self.dx_mm, axis=-1, mode="nearest")
+        t_sd = np.full(t_idx.size, self.thickness_sd_mm) if thickness_sd_mm is None else np.asarray(thickness_sd_mm)
+        for p, name in enumerate(self.derivative_parameters):
+            if name == "thickness":
+                for j in range(t_idx.size):
+                    if t_sd[j] > 0:
+                        col = np.zeros((t_idx.size, self.x_mm.size))
+                        col[j] = d[j, p, channel] * t_sd[j]
+                        names.append("thickness")
+                        cols.append(col)
+                continue
+            given = np.asarray(self.setup_sd.get(name, 0.0), dtype=np.float64).reshape(-1)
+            sd = float(given[0] if given.size == 1 else given[channel])
+            if sd > 0:
+                names.append(name)
+                cols.append(d[:, p, channel] * sd)
+        if not cols:
+            return (), np.zeros((t_idx.size, 0, self.x_mm.size))
+        return tuple(names), np.stack(cols, axis=1)
 
     @property
     def dx_mm(self) -> float:
@@ -141,10 +182,18 @@ def prepare_dictionary(
     error_cov: np.ndarray | None = None,
     error_sharing: str = "path_set",
     chunk_records: int = 8192,
+    derivatives: np.ndarray | None = None,
+    derivative_parameters: Sequence[str] = (),
+    setup_sd: Mapping[str, Sequence[float] | float] | None = None,
+    thickness_sd_mm: float = 0.0,
+    derivative_blur_mm: float = 0.0,
 ) -> PreparedDictionary:
     """Rearrange a dictionary (t, g, mu, alpha, channel, pixel) and precompute its gradients once.
 
     Gradients are estimated per record with the same estimator that is applied to measured profiles.
+    The setup's budget (:meth:`PreparedDictionary.budget_columns`): ``derivatives`` (t, g, mu, alpha,
+    parameter, channel, pixel) with respect to ``derivative_parameters`` (kept as given), ``setup_sd``
+    the sd of each, ``thickness_sd_mm`` a thickness's default sd, ``derivative_blur_mm`` the records' blur.
     """
     if error_sharing not in ("path_set", "record"):
         raise ValueError(f"error_sharing must be 'path_set' or 'record', got {error_sharing!r}")
@@ -195,7 +244,27 @@ def prepare_dictionary(
         squared=profiles * profiles,
         means=profiles.mean(axis=-1),
         error_sharing=error_sharing,
+        **_budget_fields(derivatives, derivative_parameters, setup_sd, expected),
+        thickness_sd_mm=float(thickness_sd_mm),
+        derivative_blur_mm=float(derivative_blur_mm),
     )
+
+
+def _budget_fields(
+    derivatives: np.ndarray | None,
+    parameters: Sequence[str],
+    setup_sd: Mapping[str, Sequence[float] | float] | None,
+    expected: tuple,
+) -> dict[str, object]:
+    """The derivatives (checked against the records' shape), their parameters and the sds."""
+    want = expected[:4] + (len(parameters),) + expected[4:]
+    if derivatives is not None and np.shape(derivatives) != want:
+        raise ValueError(f"dictionary derivatives have shape {np.shape(derivatives)}, expected {want}")
+    return {
+        "derivatives": derivatives,
+        "derivative_parameters": tuple(str(p) for p in parameters),
+        "setup_sd": {str(k): np.asarray(v, dtype=np.float64) for k, v in (setup_sd or {}).items()},
+    }
 
 
 def validate_measurement(prepared: PreparedDictionary, measurement: Profiles) -> np.ndarray:

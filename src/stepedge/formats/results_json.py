@@ -95,6 +95,8 @@ def _uncertainty_to_dict(u: Uncertainty) -> dict[str, Any]:
         "refined_on_subgrid": u.refined_on_subgrid,
         "method": u.method,
         "intervals_at_g": {q: [v.lo, v.hi] for q, v in u.intervals_at_g.items()},
+        "shares": dict(u.shares),
+        "dominant_uncertainty": u.dominant,
     }
 
 
@@ -112,6 +114,7 @@ def _uncertainty_from_dict(d: Mapping[str, Any]) -> Uncertainty:
         refined_on_subgrid=d["refined_on_subgrid"],
         method=d["method"],
         intervals_at_g={q: Interval(lo=v[0], hi=v[1]) for q, v in d["intervals_at_g"].items()},
+        shares={str(k): float(v) for k, v in d.get("shares", {}).items()},
     )
 
 
@@ -163,6 +166,7 @@ def _global_fields(glob: GlobalFit | MeasurementResult) -> dict[str, Any]:
         "g_hi": _num(glob.g_hi),
         "g_best": _num(glob.g_best),
         "gamma_at_bound": glob.gamma_at_bound,
+        "gamma_sd": _num(glob.gamma_sd),
         "confidence": glob.confidence,
         "blur": {
             "mode": glob.blur_mode,
@@ -195,6 +199,7 @@ def _global_from_fields(d: Mapping[str, Any]) -> GlobalFit:
         g_hi=_nan(d["g_hi"]),
         g_best=_nan(d["g_best"]),
         gamma_at_bound=d["gamma_at_bound"],
+        gamma_sd=_nan(d.get("gamma_sd")),
         confidence=d["confidence"],
         blur_mode=d["blur"]["mode"],
         blur_sigma_mm=float(d["blur"]["sigma_mm"]),

@@ -83,6 +83,7 @@ from scipy import sparse
 from stepedge.config import RenderSettings, Setup
 from stepedge.medium import Medium
 from stepedge.render import microfacet
+from stepedge.render.derivatives import ALBEDO_PARAMETERS, SetupDerivatives
 from stepedge.render.mc_error import pass_statistics
 from stepedge.render.scene import interface_bsdf, light_dict, medium_dict, reflector_bsdf, select_variant
 from stepedge.render.setup import Interface, stack_interfaces, white_reference
@@ -136,6 +137,8 @@ class SetResult:
     error_cov: np.ndarray
     paths: int
     nan_paths: int
+    derivatives: np.ndarray | None = None
+    derivatives_stderr: np.ndarray | None = None
 
 
 def _grey(mi: Any, value: Any) -> Any:
@@ -480,6 +483,52 @@ class FastTracer:
         return PathSet(weight=w, k=kk, hit_path=hl[order], hit_x=hx[order], n_paths=n - nan_paths, nan_paths=nan_paths)
 
 
+def _factor_derivatives(
+    b: np.ndarray, wc: np.ndarray, expo: np.ndarray, base: np.ndarray, g_i: np.ndarray, g_j: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """d/dw and d/db (bands, groups) of the groups' factors ``b**i w**j (w - b)`` and, for a base term,
+    ``b**n`` (n = i): each exponent times one power less."""
+    with np.errstate(under="ignore"):
+        pb = np.power(b[:, None], expo[None, :])
+        pw = np.power(wc[:, None], expo[None, :])
+        pb_less = expo[None, :] * np.power(b[:, None], np.maximum(expo - 1.0, 0.0)[None, :])
+        pw_less = expo[None, :] * np.power(wc[:, None], np.maximum(expo - 1.0, 0.0)[None, :])
+        d_white = np.where(base[None, :], 0.0, pb[:, g_i] * (pw_less[:, g_j] * (wc - b)[:, None] + pw[:, g_j]))
+        d_black = np.where(
+            base[None, :], pb_less[:, g_i], pw[:, g_j] * (pb_less[:, g_i] * (wc - b)[:, None] - pb[:, g_i])
+        )
+    return d_white, d_black
+
+
+def _terms(ps: PathSet, live: np.ndarray, pixels: int, width_mm: float) -> tuple[np.ndarray, ...]:
+    """The terms of :func:`accumulate` (base terms of the live paths, then the hits' breakpoints): their
+    factor ids, columns, weights and scattering counts, with the exponent bound ``ne`` and ``nb``."""
+    h = width_mm / pixels
+    n_hits = np.bincount(ps.hit_path, minlength=ps.weight.size)
+    # hits are sorted by path, then offset ascending: the hit at position pos of its path's n has
+    # rank r = n - pos counted from the largest offset, so its exponents are (n - r, r - 1) = (pos, n - 1 - pos)
+    pos = np.arange(ps.hit_path.size) - (np.cumsum(n_hits) - n_hits)[ps.hit_path]
+    n_of_hit = n_hits[ps.hit_path]
+    u = (-ps.hit_x + 0.5 * width_mm) / h
+    q = np.floor(u)
+    f = u - q
+    q = q.astype(np.int64)
+    wh = ps.weight[ps.hit_path]
+    inside = (q >= 0) & (q < pixels) & (wh != 0.0)
+    keep = inside | ((q < 0) & (wh != 0.0))  # a breakpoint left of the record raises every pixel
+    n_live = n_hits[live]
+    # factor ids: n for a base term b**n, ne + i * ne + j for a hit's exponent pair (i, j)
+    ne = int(max(n_of_hit.max(initial=0), n_live.max(initial=0))) + 1
+    hit_id = ne + pos * ne + (n_of_hit - 1 - pos)
+    nb = pixels + 1  # columns: 0..pixels the cumulated part (0: base and left hits), then pixels direct ones
+    factor_id = np.concatenate([n_live, hit_id[keep], hit_id[inside]])
+    column = np.concatenate([np.zeros(live.size, np.int64), np.maximum(q + 1, 0)[keep], nb + q[inside]])
+    weight = np.concatenate([ps.weight[live], wh[keep], (wh * (1.0 - f))[inside]])
+    k_hit = ps.k[ps.hit_path]
+    ks = np.concatenate([ps.k[live], k_hit[keep], k_hit[inside]])
+    return factor_id, column, weight, ks, ne, nb
+
+
 def accumulate(
     ps: PathSet,
     alphas: Sequence[float],
@@ -487,9 +536,12 @@ def accumulate(
     white_albedo: Sequence[float],
     pixels: int,
     width_mm: float,
-) -> np.ndarray:
+    albedo_derivatives: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean reflectance factors (alpha, channel, pixel) of one path set, every pixel integrated over its width;
     one channel per entry of ``black_albedo`` and ``white_albedo`` (the bands' albedos, any number of them).
+    With ``albedo_derivatives`` also their exact derivatives with respect to each band's white and
+    black albedo (the same groups weighed by the factors' derivatives): (mean, d/dwhite, d/dblack).
 
     For a path of weight W with k scattering events and n reflector hits at offsets d_i, a start at
     s gives W alpha**k b**m(s) w**(n - m(s)), m(s) = #{i: s + d_i < 0}. With the offsets sorted
@@ -513,30 +565,10 @@ def accumulate(
     n_ch = b.size
     live = np.flatnonzero(ps.weight != 0.0)
     if ps.n_paths == 0 or live.size == 0:
-        return np.zeros((alphas.size, n_ch, pixels))
-    h = width_mm / pixels
-    n_hits = np.bincount(ps.hit_path, minlength=ps.weight.size)
-    # hits are sorted by path, then offset ascending: the hit at position pos of its path's n has
-    # rank r = n - pos counted from the largest offset, so its exponents are (n - r, r - 1) = (pos, n - 1 - pos)
-    pos = np.arange(ps.hit_path.size) - (np.cumsum(n_hits) - n_hits)[ps.hit_path]
-    n_of_hit = n_hits[ps.hit_path]
-    u = (-ps.hit_x + 0.5 * width_mm) / h
-    q = np.floor(u)
-    f = u - q
-    q = q.astype(np.int64)
-    wh = ps.weight[ps.hit_path]
-    inside = (q >= 0) & (q < pixels) & (wh != 0.0)
-    keep = inside | ((q < 0) & (wh != 0.0))  # a breakpoint left of the record raises every pixel
-    n_live = n_hits[live]
-    # factor ids: n for a base term b**n, ne + i * ne + j for a hit's exponent pair (i, j)
-    ne = int(max(n_of_hit.max(initial=0), n_live.max(initial=0))) + 1
-    hit_id = ne + pos * ne + (n_of_hit - 1 - pos)
-    nb = pixels + 1  # columns: 0..pixels the cumulated part (0: base and left hits), then pixels direct ones
-    factor_id = np.concatenate([n_live, hit_id[keep], hit_id[inside]])
-    column = np.concatenate([np.zeros(live.size, np.int64), np.maximum(q + 1, 0)[keep], nb + q[inside]])
-    weight = np.concatenate([ps.weight[live], wh[keep], (wh * (1.0 - f))[inside]])
-    k_hit = ps.k[ps.hit_path]
-    k_vals, k_inv = np.unique(np.concatenate([ps.k[live], k_hit[keep], k_hit[inside]]), return_inverse=True)
+        zero = np.zeros((alphas.size, n_ch, pixels))
+        return (zero, zero.copy(), zero.copy()) if albedo_derivatives else zero
+    factor_id, column, weight, ks, ne, nb = _terms(ps, live, pixels, width_mm)
+    k_vals, k_inv = np.unique(ks, return_inverse=True)
     n_ids = ne * (ne + 1)
     group_key, group_inv = np.unique(column * n_ids + factor_id, return_inverse=True)  # sorted by column
     with np.errstate(under="ignore"):
@@ -556,26 +588,60 @@ def accumulate(
     n_col = nb + pixels
     per_col = np.bincount(g_col, minlength=n_col)
     indptr = np.concatenate([[0], np.cumsum(np.tile(per_col, n_ch))])
-    m_mat = sparse.csr_array(
-        (factor.ravel(), np.tile(np.arange(group_key.size), n_ch), indptr), shape=(n_ch * n_col, group_key.size)
-    )
-    cols = (m_mat @ grouped).reshape(n_ch, n_col, alphas.size)
-    v = np.cumsum(cols[:, :nb], axis=1)[:, :pixels] + cols[:, nb:]  # (band, pixel, alpha)
-    return np.ascontiguousarray(v.transpose(2, 0, 1)) / ps.n_paths
+
+    def weigh(f: np.ndarray) -> np.ndarray:
+        m_mat = sparse.csr_array(
+            (f.ravel(), np.tile(np.arange(group_key.size), n_ch), indptr), shape=(n_ch * n_col, group_key.size)
+        )
+        cols = (m_mat @ grouped).reshape(n_ch, n_col, alphas.size)
+        v = np.cumsum(cols[:, :nb], axis=1)[:, :pixels] + cols[:, nb:]  # (band, pixel, alpha)
+        return np.ascontiguousarray(v.transpose(2, 0, 1)) / ps.n_paths
+
+    mean = weigh(factor)
+    if not albedo_derivatives:
+        return mean
+    d_white, d_black = _factor_derivatives(b, wc, expo, base, g_i, g_j)
+    return mean, weigh(d_white), weigh(d_black)
+
+
+def _pass_mean(per_pass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mean over the passes (axis 0) and its standard error (NaN from one pass)."""
+    n = per_pass.shape[0]
+    mean = per_pass.mean(axis=0)
+    se = per_pass.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else np.full_like(mean, np.nan)
+    return mean, se
 
 
 class FastRenderer:
-    """Renders whole alpha axes of records for (t, g, mu) path sets, in ``render.passes`` batches."""
+    """Renders whole alpha axes of records for (t, g, mu) path sets, in ``render.passes`` batches.
 
-    def __init__(self, setup: Setup, settings: RenderSettings, alphas: Sequence[float]) -> None:
+    ``derivatives`` names the setup parameters whose record derivatives each set also yields
+    (alpha, parameter, channel, pixel), every one from the same pass seeds as the records (common
+    random numbers, :mod:`stepedge.render.derivatives`): the reflector albedos' exactly from the
+    records' own paths (:func:`accumulate`'s ``albedo_derivatives``) in every pass; a geometric one's from
+    two more traces per pass, at the parameter moved by +-step, in the first ``setup.uncertainty``
+    ``geometric_passes`` of the passes (the mean and standard error over those). The
+    records themselves are what they are without derivatives, byte for byte."""
+
+    def __init__(
+        self, setup: Setup, settings: RenderSettings, alphas: Sequence[float], derivatives: Sequence[str] = ()
+    ) -> None:
         self.tracer = FastTracer(setup, settings)
         self.setup = setup
         self.settings = settings
         self.alphas = tuple(float(a) for a in alphas)
         self.variant = self.tracer.variant
+        self.derivatives = tuple(derivatives)
+        self._derivatives = SetupDerivatives(setup, settings, self.derivatives, FastTracer)
+
+    def _accumulate(self, ps: PathSet) -> np.ndarray:
+        """The records of ``ps`` at the setup's albedos."""
+        rec, refl = self.setup.record, self.setup.reflector
+        return accumulate(ps, self.alphas, refl.black_albedo, refl.white_albedo, rec.pixels, rec.width_mm)
 
     def render_set(self, *, t_mm: float, g: float, mu_per_mm: float, seed: int) -> SetResult:
-        """The records of one path set: every alpha of the renderer's axis at (t_mm, g, mu_per_mm)."""
+        """The records of one path set: every alpha of the renderer's axis at (t_mm, g, mu_per_mm), with
+        their derivatives (``derivatives``: the mean over the passes, and its standard error)."""
         s = self.settings
         passes = int(s.passes)
         per_pass = int(s.paths_per_set) // passes
@@ -583,12 +649,49 @@ class FastRenderer:
         rec = self.setup.record
         refl = self.setup.reflector
         means = []
+        derivs, albedo_derivs = [], []
+        geometric_passes = self.setup.uncertainty.geometric_passes(passes)
+        albedo_index = [i for i, name in enumerate(self.derivatives) if name in ALBEDO_PARAMETERS]
         paths = nan_paths = 0
         for p in range(passes):
             ps = self.tracer.trace(pass_seed(seed, p), per_pass, max(self.alphas))
-            means.append(accumulate(ps, self.alphas, refl.black_albedo, refl.white_albedo, rec.pixels, rec.width_mm))
+            if self.derivatives:
+                mean, d_white, d_black = accumulate(
+                    ps, self.alphas, refl.black_albedo, refl.white_albedo, rec.pixels, rec.width_mm, True
+                )
+                means.append(mean)
+                albedo = {"reflector_white": d_white, "reflector_black": d_black}
+                if p < geometric_passes:
+                    derivs.append(
+                        self._derivatives.of_pass(
+                            self.tracer,
+                            self._accumulate,
+                            mean,
+                            albedo,
+                            (pass_seed(seed, p), per_pass, max(self.alphas)),
+                            (t_mm, g, mu_per_mm),
+                        )
+                    )
+                albedo_derivs.append(np.stack([albedo[self.derivatives[i]] for i in albedo_index], axis=1))
+            else:
+                means.append(
+                    accumulate(ps, self.alphas, refl.black_albedo, refl.white_albedo, rec.pixels, rec.width_mm)
+                )
             paths += ps.n_paths
             nan_paths += ps.nan_paths
         m = np.stack(means)
         mean, stderr, error_cov = pass_statistics(m)
-        return SetResult(mean=mean, stderr=stderr, error_cov=error_cov, paths=paths, nan_paths=nan_paths)
+        d = d_se = None
+        if derivs:
+            d, d_se = _pass_mean(np.stack(derivs))
+            if albedo_index:  # the albedos' from every pass
+                d[:, albedo_index], d_se[:, albedo_index] = _pass_mean(np.stack(albedo_derivs))
+        return SetResult(
+            mean=mean,
+            stderr=stderr,
+            error_cov=error_cov,
+            paths=paths,
+            nan_paths=nan_paths,
+            derivatives=d,
+            derivatives_stderr=d_se,
+        )
