@@ -26,6 +26,7 @@ BANDS = [{"name": f"b{wl}", "wavelength_nm": float(wl)} for wl in (450, 500, 550
 FOUR = {
     "samples": None,
     "calibration_sheet": None,
+    "grid": {"t_mm": [0.5, 1.0]},
     "bands": BANDS,
     "render": {"integrator": "fast"},
     "setup": {
@@ -120,7 +121,9 @@ def test_rule_params_carry_the_bands_and_their_albedos():
     part = plan.params("setup.record", "profile")
     assert part["bands"] == BANDS and len(part["setup"]["reflector"]["white_albedo"]) == 4
     assert [b.name for b in load_config(part).bands] == ["b450", "b500", "b550", "b600"]
-    rgb = make_plan({"samples": None, "calibration_sheet": None}).params("setup.record", "profile")
+    rgb = make_plan({"samples": None, "calibration_sheet": None, "grid": {"t_mm": [0.5, 1.0]}}).params(
+        "setup.record", "profile"
+    )
     assert "bands" not in rgb and set(rgb["setup"]) == {"record"}
 
 
@@ -383,7 +386,7 @@ def test_the_tables_rule_writes_the_spectral_xml_only_with_every_wavelength():
     assert make_plan(FOUR).spectral_outputs == {"media_spectral_xml": "results/mitsuba/media_spectral.xml"}
     no_wl = {**FOUR, "bands": ["b450", *BANDS[1:]]}
     assert make_plan(no_wl).spectral_outputs == {}
-    assert make_plan({"samples": None, "calibration_sheet": None}).spectral_outputs == {}
+    assert make_plan({"samples": None, "calibration_sheet": None, "grid": {"t_mm": [0.5, 1.0]}}).spectral_outputs == {}
 
 
 @pytest.mark.slow
@@ -528,6 +531,7 @@ def test_a_volpath_plan_of_four_bands_sizes_its_render_jobs_for_two_groups():
     rgb = {
         "samples": None,
         "calibration_sheet": None,
+        "grid": {"t_mm": [0.5, 1.0]},
         "render": {"integrator": "volpath", "spp": 262144},
         "setup": {"reflector": {"albedo_source": "config"}},
     }

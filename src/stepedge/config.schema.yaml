@@ -343,7 +343,7 @@ properties:
       mu_per_mm: {description: Extinction coefficients mu in 1/mm (> 0)., type: array, minItems: 1, items: {type: number, exclusiveMinimum: 0}, default: [2.0, 6.0]}
       alpha: {description: "Single-scattering albedos in [0, 1].", type: array, minItems: 1, items: {type: number, minimum: 0, maximum: 1}, default: [0.5, 0.99]}
       g: {description: "Henyey-Greenstein anisotropies in (-1, 1).", type: array, minItems: 1, items: {type: number, exclusiveMinimum: -1, exclusiveMaximum: 1}, default: [0.4]}
-      t_mm: {description: Sample thicknesses in mm (> 0)., type: array, minItems: 1, items: {type: number, exclusiveMinimum: 0}, default: [0.5, 1.0]}
+      t_mm: {description: "Sample thicknesses in mm (> 0); null: the thicknesses of the sample sheet (samples, column thickness_mm) as measured, so the dictionary renders each sample at its own thickness. A run without a sample sheet (samples: null) gives them here. Given, it must hold every thickness of the sheet (a sample of another thickness is refused).", type: ["array", "null"], minItems: 1, items: {type: number, exclusiveMinimum: 0}, default: null}
   cost:
     description: "What a run may cost before it warns: the workflow (snakemake -n included) and stepedge check-config print the expected jobs and core-hours of rendering the dictionary, from the renderer's measured cost per path set (fast) or per record (volpath). Changes no result."
     type: object

@@ -36,6 +36,9 @@ class Profiles:
     disagreeing : tuple of tuple of str
         Per thickness, the bands whose captures disagreed beyond their noise (combined anyway); empty
         tuples when none did (default: none at any thickness).
+    thickness_sd_mm : tuple of float
+        Per thickness, the sd of the sample's thickness in mm as the sample sheet gives it (column
+        ``thickness_sd_mm``), NaN where it gives none; empty when none is given at any thickness.
     """
 
     material: str
@@ -45,6 +48,14 @@ class Profiles:
     stderr: np.ndarray | None = field(repr=False)
     bands: tuple[str, ...]
     disagreeing: tuple[tuple[str, ...], ...] = ()
+    thickness_sd_mm: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.thickness_sd_mm and len(self.thickness_sd_mm) != len(self.thickness_mm):
+            raise ValueError(
+                f"material {self.material!r}: {len(self.thickness_sd_mm)} thickness sds for "
+                f"{len(self.thickness_mm)} thicknesses"
+            )
 
     @property
     def captures_disagree(self) -> tuple[str, ...]:

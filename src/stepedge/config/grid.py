@@ -3,22 +3,26 @@ spacings the studies lay their axes out with."""
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
+from stepedge.config.errors import ConfigError
 from stepedge.config.schema import Section
 
-__all__ = ["Grid", "RenderSettings", "ExportSettings", "logit_space", "geometric_space"]
+__all__ = ["Grid", "RenderSettings", "ExportSettings", "logit_space", "geometric_space", "sheet_thicknesses_mm"]
 
 
 @dataclass(frozen=True, kw_only=True)
 class Grid(Section):
     """The dictionary's sampling of the volume parameter space (paper Sect. 5.3), axes in the store's
-    order (t, g, mu, alpha)."""
+    order (t, g, mu, alpha). ``t_mm`` is the sample sheet's thicknesses when the config gives none, and
+    empty when there is no sheet either (:func:`stepedge.config.loading.load_config`)."""
 
     SECTION: ClassVar[str] = "grid"
     t_mm: tuple[float, ...]
@@ -33,6 +37,41 @@ class Grid(Section):
     @property
     def size(self) -> int:
         return math.prod(self.shape)
+
+
+def sheet_thicknesses_mm(samples: str | Path) -> tuple[float, ...]:
+    """The distinct thicknesses of a sample sheet's ``thickness_mm`` column, ascending: the dictionary's
+    ``grid.t_mm`` when the config gives none, so that every sample is rendered at its measured thickness.
+
+    Only the column is read here; a value that is no positive number is skipped and reported with the
+    rest of the sheet's problems when the sheet is loaded (:func:`stepedge.formats.sheets.load_sample_sheet`).
+
+    Raises
+    ------
+    ConfigError
+        A sheet without a ``thickness_mm`` column or without a positive thickness.
+    """
+    path = Path(samples)
+    with path.open(newline="", encoding="utf-8-sig") as fh:
+        rows = [r for r in csv.reader(fh, delimiter="\t") if r and not r[0].lstrip().startswith("#")]
+    header = [h.strip() for h in rows[0]] if rows else []
+    if "thickness_mm" not in header:
+        raise ConfigError(
+            f"grid.t_mm: not given, and the sample sheet {path} has no thickness_mm column to take the "
+            "thicknesses from (a tab-separated header: material, thickness_mm, capture, path)"
+        )
+    col = header.index("thickness_mm")
+    found = set()
+    for r in rows[1:]:
+        try:
+            t = float(r[col])
+        except (IndexError, ValueError):
+            continue
+        if math.isfinite(t) and t > 0:
+            found.add(t)
+    if not found:
+        raise ConfigError(f"grid.t_mm: not given, and the sample sheet {path} holds no positive thickness_mm")
+    return tuple(sorted(found))
 
 
 #: render keys that only one of the integrators reads

@@ -16,7 +16,7 @@ from stepedge.config.capture import CalibrationSettings, ProfileSettings
 from stepedge.config.deprecated import translate_renamed_keys
 from stepedge.config.errors import ConfigError
 from stepedge.config.fit import FitSettings
-from stepedge.config.grid import ExportSettings, Grid, RenderSettings
+from stepedge.config.grid import ExportSettings, Grid, RenderSettings, sheet_thicknesses_mm
 from stepedge.config.schema import (
     build_record,
     check_finite,
@@ -93,7 +93,8 @@ def _check_cross_keys(raw: Mapping[str, Any]) -> None:
     _check_material_names(raw["materials"])
     s, gr, r, fit = raw["setup"], raw["grid"], raw["render"], raw["fit"]
     for name in ("mu_per_mm", "alpha", "g", "t_mm"):
-        check_increasing(f"grid.{name}", gr[name])
+        if gr[name] is not None:  # grid.t_mm null: the sample sheet's thicknesses, sorted
+            check_increasing(f"grid.{name}", gr[name])
     ill = s["illumination"]
     if ill["kind"] == "ring":
         if not ill["theta_min_deg"] < ill["theta_max_deg"]:
@@ -162,8 +163,10 @@ def load_config(data: Mapping[str, Any] | None, base_dir: str | Path = ".", *, s
     ------
     ConfigError
         Naming the key and the problem: an unknown key, a value of the wrong type or out of range,
-        an empty or non-increasing grid, a ring with theta_min >= theta_max, or a missing sample
-        or calibration sheet.
+        an empty or non-increasing grid, a ring with theta_min >= theta_max, a missing sample or
+        calibration sheet, or one without a thickness to take ``grid.t_mm`` from. Without ``grid.t_mm``
+        and without a sheet, ``grid.t_mm`` is empty: the workflow refuses to plan a dictionary of no
+        thickness (:func:`stepedge.pipeline.workflow.make_plan`), a rule's own sections need none.
     """
     raw: dict[str, Any] = translate_renamed_keys(data, source)
     check_finite(raw, "")
@@ -188,12 +191,14 @@ def load_config(data: Mapping[str, Any] | None, base_dir: str | Path = ".", *, s
     albedo_source = raw["setup"]["reflector"]["albedo_source"]
     if albedo_source == "calibration" and paths["calibration_sheet"] is None:
         raise ConfigError("setup.reflector.albedo_source: 'calibration' needs a calibration_sheet")
+    if raw["grid"]["t_mm"] is None and paths["samples"] is not None:  # the thicknesses as measured
+        raw["grid"]["t_mm"] = list(sheet_thicknesses_mm(paths["samples"]))
     render = build_record(RenderSettings, raw["render"], "render")
     setup = build_record(Setup, raw["setup"], "setup")
     return Config(
         bands=bands_of(raw["bands"]),
         setup=setup,
-        grid=build_record(Grid, raw["grid"], "grid"),
+        grid=build_record(Grid, {**raw["grid"], "t_mm": raw["grid"]["t_mm"] or []}, "grid"),
         render=render,
         calibration=build_record(CalibrationSettings, raw["calibration"], "calibration"),
         profile=build_record(ProfileSettings, raw["profile"], "profile"),

@@ -2,9 +2,11 @@
 ``thickness_mm,x_mm,R,G,B,R_sd,G_sd,B_sd,captures_disagree``, one row per thickness and pixel, with one
 value column ``<band>`` and one uncertainty column ``<band>_sd`` per band of the config's ``bands``
 (R, G, B by default); ``captures_disagree`` names the channels (``;``-separated, empty when none) whose
-captures at that thickness disagreed beyond their noise and were combined anyway. The reader takes the
-bands from the header: every column but ``thickness_mm``, ``x_mm``, ``captures_disagree`` and the
-``_sd`` columns, in the file's order.
+captures at that thickness disagreed beyond their noise and were combined anyway. A last column
+``thickness_sd_mm`` (the sd of the sample's thickness from the sample sheet, empty where not given) is
+written only when the sheet gives one. The reader takes the bands from the header: every column but
+``thickness_mm``, ``x_mm``, ``captures_disagree``, ``thickness_sd_mm`` and the ``_sd`` columns, in the
+file's order.
 
 The profiles are a :class:`stepedge.capture.profiles.Profiles` (values and standard errors per band, shape
 ``(t, band, pixel)``), written and read here unchanged; the type lives in the capture layer, which builds it
@@ -30,7 +32,7 @@ __all__ = [
     "profiles_from_frame",
 ]
 
-_NOT_BANDS = ("thickness_mm", "x_mm", "captures_disagree")
+_NOT_BANDS = ("thickness_mm", "x_mm", "captures_disagree", "thickness_sd_mm")
 
 
 def profile_columns(channels: Sequence[str] = DEFAULT_BANDS) -> tuple[str, ...]:
@@ -60,8 +62,11 @@ def profiles_frame(profiles: Profiles) -> pd.DataFrame:
         for c, name in enumerate(bands):
             d[f"{name}_sd"] = profiles.stderr[j, c]
         d["captures_disagree"] = [";".join(disagreeing[j])] * profiles.x_mm.size
+        if profiles.thickness_sd_mm:
+            d["thickness_sd_mm"] = np.full(profiles.x_mm.size, profiles.thickness_sd_mm[j])
         frames.append(pd.DataFrame(d))
-    return pd.concat(frames, ignore_index=True)[list(profile_columns(bands))]
+    columns = list(profile_columns(bands)) + (["thickness_sd_mm"] if profiles.thickness_sd_mm else [])
+    return pd.concat(frames, ignore_index=True)[columns]
 
 
 def write_profiles_csv(path: str | Path, profiles: Profiles) -> None:
@@ -86,6 +91,20 @@ def _disagreeing_of(material: str, part: pd.DataFrame, bands: Sequence[str]) -> 
     return tuple(b for b in bands if b in named)
 
 
+def _thickness_sd_of(material: str, t: float, part: pd.DataFrame) -> float:
+    """One thickness's ``thickness_sd_mm`` (NaN: no column, or empty), one value on all its rows."""
+    if "thickness_sd_mm" not in part.columns:
+        return float("nan")
+    sd = pd.to_numeric(part["thickness_sd_mm"], errors="coerce").to_numpy(np.float64)
+    given = np.unique(sd[np.isfinite(sd)])
+    if given.size > 1 or (given.size == 1 and (given[0] < 0 or not np.isfinite(sd).all())):
+        raise ValueError(
+            f"material {material!r}, thickness {t:g} mm: thickness_sd_mm must be one number >= 0 on all its "
+            f"rows, or empty on all (got {sorted(set(part['thickness_sd_mm'].astype(str)))})"
+        )
+    return float(given[0]) if given.size else float("nan")
+
+
 def profiles_from_frame(material: str, frame: pd.DataFrame, bands: Sequence[str] = DEFAULT_BANDS) -> Profiles:
     """Profiles from the long layout ``thickness_mm,x_mm,R,G,B[,R_sd,G_sd,B_sd]`` (one value and one
     optional ``_sd`` column per name of ``bands``)."""
@@ -96,7 +115,7 @@ def profiles_from_frame(material: str, frame: pd.DataFrame, bands: Sequence[str]
     sd_cols = [f"{c}_sd" for c in bands]
     has_sd = all(c in frame.columns for c in sd_cols) and not frame[sd_cols].isna().all().all()
     thicknesses = sorted(float(t) for t in frame["thickness_mm"].unique())
-    values, stderr, disagreeing, x_ref = [], [], [], None
+    values, stderr, disagreeing, t_sd, x_ref = [], [], [], [], None
     for t in thicknesses:
         part = frame[frame["thickness_mm"] == t].sort_values("x_mm")
         x = part["x_mm"].to_numpy(dtype=np.float64)
@@ -108,6 +127,7 @@ def profiles_from_frame(material: str, frame: pd.DataFrame, bands: Sequence[str]
         if has_sd:
             stderr.append(part[sd_cols].to_numpy(dtype=np.float64).T)
         disagreeing.append(_disagreeing_of(material, part, bands))
+        t_sd.append(_thickness_sd_of(material, t, part))
     return Profiles(
         material=material,
         thickness_mm=tuple(thicknesses),
@@ -116,6 +136,7 @@ def profiles_from_frame(material: str, frame: pd.DataFrame, bands: Sequence[str]
         stderr=np.stack(stderr) if has_sd else None,
         bands=bands,
         disagreeing=tuple(disagreeing),
+        thickness_sd_mm=tuple(t_sd) if any(np.isfinite(t_sd)) else (),
     )
 
 

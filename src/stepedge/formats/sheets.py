@@ -5,7 +5,9 @@ Sample sheet (TSV, header required)::
     material    thickness_mm    capture    path
     vero_white  0.5             1          raw/white_05_a.CR2
 
-``path`` is relative to the sheet's folder or absolute. An optional ``band``
+``path`` is relative to the sheet's folder or absolute. An optional ``thickness_sd_mm`` column gives
+the standard deviation of a sample's thickness in mm (a micrometer's, say), the same on every row of
+the sample, or empty where not known. An optional ``band``
 column makes each row one capture of one band (a monochrome raw), for bands
 other than the camera's R, G, B: the rows of one capture (material, thickness,
 capture) across the bands make one multi-band capture, and every capture must
@@ -73,6 +75,7 @@ class SampleRow:
     path: Path
     line: int
     band: str | None = None
+    thickness_sd_mm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -93,6 +96,11 @@ class SampleSheet:
     def samples(self) -> tuple[tuple[str, float], ...]:
         """Distinct (material, thickness_mm) pairs in sheet order."""
         return tuple(dict.fromkeys((r.material, r.thickness_mm) for r in self.rows))
+
+    def thickness_sd_mm(self, material: str, thickness_mm: float) -> float | None:
+        """The sd of one sample's thickness in mm (column ``thickness_sd_mm``), None where not given."""
+        given = [r.thickness_sd_mm for r in self.captures(material, thickness_mm) if r.thickness_sd_mm is not None]
+        return given[0] if given else None
 
     def capture_groups(self, material: str, thickness_mm: float) -> tuple[tuple[SampleRow, ...], ...]:
         """The captures of one sample, each as its rows: one row, or (with a ``band`` column) one row per
@@ -183,10 +191,10 @@ def load_sample_sheet(
     FileNotFoundError
         The sheet itself is missing.
     ValueError
-        Missing columns (with a hint when the sheet is comma-separated), missing file, duplicate
-        (material, thickness, capture), unknown material, thickness not a positive number or not one
-        of ``thicknesses_mm``; a ``band`` column where none is taken, an unknown band, a capture without
-        a row for every band, several bands other than R, G, B without a ``band`` column.
+        Missing columns (comma-separated: a hint), missing file, duplicate (material, thickness,
+        capture), unknown material, thickness not positive or not of ``thicknesses_mm``, a bad or
+        inconsistent ``thickness_sd_mm``; a ``band`` column where none is taken, an unknown band, a
+        capture without a row for every band, several bands other than R, G, B without a ``band`` column.
     """
     sheet = Path(path)
     if not sheet.is_file():
@@ -209,7 +217,7 @@ def load_sample_sheet(
                     f"row {line}: expected {len(header)} tab-separated fields, got {len(rec)}{_separator_hint(rec)}"
                 )
                 continue
-            material, t, capture, fpath, row_problems = _sample_fields(
+            material, t, capture, fpath, t_sd, row_problems = _sample_fields(
                 sheet, rec, line, idx, allowed, grid_t, check_files
             )
             band, band_problems, band_bad, band_refused = _sample_band(rec, line, idx, per_band, bands, band_refused)
@@ -225,11 +233,11 @@ def load_sample_sheet(
                 )
                 continue
             seen[key] = line
-            rows.append(SampleRow(material, t, capture, fpath, line, band))
+            rows.append(SampleRow(material, t, capture, fpath, line, band, t_sd))
     if per_band and bands is not None and not problems:
         problems += _missing_bands(rows, bands)
         rows = _in_band_order(rows, bands)
-    _raise(sheet, problems)
+    _raise(sheet, problems + _thickness_sd_conflicts(rows))
     if not rows:
         raise ValueError(f"{sheet}: no sample rows")
     return SampleSheet(sheet, tuple(rows))
@@ -249,6 +257,8 @@ def _sample_header(
             f"tab-separated{_separator_hint(header)}"
         )
     idx = {c: header.index(c) for c in SAMPLE_COLUMNS}
+    if "thickness_sd_mm" in header:
+        idx["thickness_sd_mm"] = header.index("thickness_sd_mm")
     per_band = "band" in header
     if per_band:
         idx["band"] = header.index("band")
@@ -269,8 +279,9 @@ def _sample_fields(
     allowed: set[str] | None,
     grid_t: list[float] | None,
     check_files: bool,
-) -> tuple[str, float | None, str, Path, list[str]]:
-    """The material, thickness, capture and file of one sample-sheet row, and the row's problems."""
+) -> tuple[str, float | None, str, Path, float | None, list[str]]:
+    """The material, thickness, capture, file and thickness sd of one sample-sheet row, and the row's
+    problems."""
     problems: list[str] = []
     material = rec[idx["material"]].strip()
     t_text = rec[idx["thickness_mm"]].strip()
@@ -286,7 +297,8 @@ def _sample_fields(
     elif grid_t is not None and not any(math.isclose(t, g, rel_tol=1e-9, abs_tol=1e-12) for g in grid_t):
         problems.append(
             f"row {line}: thickness_mm {t:g} is not a thickness of the dictionary "
-            f"(grid.t_mm: {grid_t}); add it there, or correct the row"
+            f"(grid.t_mm: {grid_t}); add it there, leave grid.t_mm out (the dictionary then renders "
+            "the sheet's thicknesses), or correct the row"
         )
     if not capture:
         problems.append(f"row {line}: empty capture")
@@ -299,7 +311,38 @@ def _sample_fields(
             problems.append(f"row {line}: {fpath} is a directory, not a file: give the path of the file itself")
         elif check_files and not fpath.is_file():
             problems.append(f"row {line}: file {fpath} does not exist")
-    return material, t, capture, fpath, problems
+    t_sd, sd_problems = _thickness_sd(rec, line, idx)
+    return material, t, capture, fpath, t_sd, problems + sd_problems
+
+
+def _thickness_sd(rec: list[str], line: int, idx: dict[str, int]) -> tuple[float | None, list[str]]:
+    """A row's ``thickness_sd_mm`` (None: no column, or the cell is empty) and its problems."""
+    if "thickness_sd_mm" not in idx or idx["thickness_sd_mm"] >= len(rec):
+        return None, []
+    text = rec[idx["thickness_sd_mm"]].strip()
+    if not text:
+        return None, []
+    try:
+        sd = float(text)
+    except ValueError:
+        sd = float("nan")
+    if not (math.isfinite(sd) and sd >= 0):
+        return None, [f"row {line}: thickness_sd_mm {text!r} is not a number >= 0 (mm), nor empty"]
+    return sd, []
+
+
+def _thickness_sd_conflicts(rows: Sequence[SampleRow]) -> list[str]:
+    """A problem for every sample whose rows give different ``thickness_sd_mm`` (one sample, one slab)."""
+    by_sample: dict[tuple[str, float], dict[float, int]] = {}
+    for r in rows:
+        if r.thickness_sd_mm is not None:
+            by_sample.setdefault((r.material, r.thickness_mm), {}).setdefault(r.thickness_sd_mm, r.line)
+    return [
+        f"rows {', '.join(str(v) for v in sds.values())}: thickness_sd_mm of ({m}, {t:g}) differs between "
+        f"its rows ({', '.join(f'{k:g}' for k in sds)}); one sample has one thickness sd"
+        for (m, t), sds in by_sample.items()
+        if len(sds) > 1
+    ]
 
 
 def _sample_band(

@@ -184,5 +184,9 @@ def extract_material_stage(rule: Rule) -> None:
             )
         if not all(np.isfinite(c.values).all() for c in combined):
             raise ValueError(f"{material}: extracted profile holds non-finite values")
+        prof = material_profiles(material, combined, bands)
+        t_sd = [sheet.thickness_sd_mm(material, t) for t in prof.thickness_mm]
+        if any(v is not None for v in t_sd):  # the sheet's thickness sds travel with the profiles
+            prof = dataclasses.replace(prof, thickness_sd_mm=tuple(float("nan") if v is None else v for v in t_sd))
         with atomic_output(rule.output["profiles"]) as tmp:
-            write_profiles_csv(tmp, material_profiles(material, combined, bands))
+            write_profiles_csv(tmp, prof)

@@ -340,6 +340,11 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
     reach before any job (:class:`stepedge.render.bare_print.ReflectorAlbedoError`); calibrated ones are
     solved by the calibration job, before any render job."""
     config = load_config(data)
+    if not config.grid.t_mm:
+        raise ConfigError(
+            "grid.t_mm: not given, and there is no sample sheet (samples: null) to take the thicknesses "
+            "from; give the dictionary's thicknesses in mm"
+        )
     check_band_usage(config)
     if needs_reflector_response(config) and config.albedo_source == "config":
         config = resolve_reflector(config, cached_reflector_response(config))
