@@ -34,3 +34,5 @@ render:
   seed: 1
   shard_size: 8            # path sets per job: 105 jobs
   threads: 1
+fit:
+  blur: {mode: none}   # the paper's estimator: Eq. 1-4 on the records as rendered, a blur-free step (Sect. 3)

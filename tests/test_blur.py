@@ -76,7 +76,9 @@ def test_blur_records_is_a_gaussian_of_the_stated_sd():
 def test_the_line_spread_is_recovered_from_blurred_profiles(dictionary):
     d = dictionary
     p = _prepare(d)
-    settings = _settings(gamma={"mode": "fixed", "value": 1.0}, blur={"max_mm": 0.08, "step_mm": 0.005})
+    settings = _settings(
+        gamma={"mode": "fixed", "value": 1.0}, blur={"mode": "search", "max_mm": 0.08, "step_mm": 0.005}
+    )
     rng = np.random.default_rng(1)
     blurred = choose_blur(p, _measurements(d, SIGMA_MM, rng), settings)
     assert blurred.mode == "search" and abs(blurred.sigma_mm - SIGMA_MM) <= 0.005, blurred

@@ -79,7 +79,7 @@ def test_calibration_json_layout(calibration, tmp_path):
     white, black = cj.reflector_albedos(d)
     assert white == pytest.approx(calibration.reflector.white_albedo, abs=1e-6)
     assert black == pytest.approx(calibration.reflector.black_albedo, abs=1e-6)
-    assert d["schema"] == "stepedge.calibration/3"
+    assert d["schema"] == "stepedge.calibration/4"
     assert set(d["linearity"]) == {"R", "G", "B"}
     assert set(d["linearity"]["G"]) == {"gain", "offset", "free_offset", "r_squared", "worst_deviation"}
     assert d["config"]["linearity_offset"] == "zero" and d["linearity"]["G"]["offset"] == 0.0

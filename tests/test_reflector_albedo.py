@@ -27,6 +27,7 @@ def _data(roughness: float = 0.15, interfaces: str = "multiple_scattering", **re
     return {
         "samples": None,
         "calibration_sheet": None,
+        "grid": {"t_mm": [0.5, 1.0]},
         "setup": {"interfaces": interfaces, "reflector": {"roughness": roughness, **reflector}},
         "render": {"integrator": "fast"},
     }
@@ -169,7 +170,7 @@ def test_both_values_in_calibration_json(calibration, glossy, tmp_path):
     out = tmp_path / "calibration.json"
     cj.write_calibration_json(out, calibration, albedos)
     d = cj.read_calibration_json(out)
-    assert d["schema"] == "stepedge.calibration/3" and d["reflector"]["albedo_meaning"] == "measured"
+    assert d["schema"] == "stepedge.calibration/4" and d["reflector"]["albedo_meaning"] == "measured"
     white, _ = cj.reflector_albedos(d)
     assert d["reflector"]["base_white_albedo"] == list(bp.solve_base_albedo(response, white, "RGB", what="w"))
     assert d["reflector"]["max_reachable"] == pytest.approx(response.max_reachable)

@@ -81,11 +81,11 @@ def test_render_back_with_a_glossy_reflector(fitted, tmp_path, integrator):
     data["render"].update(integrator=integrator, spp=256, spp_per_pass=128)
     fit = read_material_fit_json(fit_json).constrained[0].medium
     assert (fit.mu_per_mm, fit.alpha) == (8.0, 0.95)
-    out, fig = tmp_path / "rendered_back.csv", tmp_path / "fig4.png"
+    out, fig, agreement = tmp_path / "rendered_back.csv", tmp_path / "fig4.png", tmp_path / "agreement.csv"
     render_back_stage(
         Rule(
             input={"fit": str(fit_json), "profiles": str(csv)},
-            output={"rendered": str(out), "figure": str(fig)},
+            output={"rendered": str(out), "figure": str(fig), "agreement": str(agreement)},
             params={"config": data},
             wildcards={"material": "Sample"},
         )
@@ -103,3 +103,11 @@ def test_render_back_with_a_glossy_reflector(fitted, tmp_path, integrator):
             sigma = rows[f"{ch}_stderr"].mean() + mrows[f"{ch}_sd"].mean()
             assert abs(diff) < 5 * sigma, (integrator, ch, t, diff, sigma)
     assert (frame[[f"{ch}_stderr" for ch in "RGB"]].to_numpy() > 0).all()
+    # the agreement per channel: chi-square per degree of freedom of the same differences, recomputed
+    # from the CSV's values (7 significant digits: residuals of a part in 1e4 of the values keep ~3)
+    agree = pd.read_csv(agreement)
+    assert list(agree.channel) == list("RGB") and (agree.dof == 2 * 20 - 2).all()
+    for row in agree.itertuples():
+        var = frame[f"{row.channel}_stderr"] ** 2 + meas[f"{row.channel}_sd"].to_numpy() ** 2
+        chi2 = float(((frame[row.channel] - frame[f"{row.channel}_measured_x_gamma"]) ** 2 / var).sum())
+        assert row.chi2 == pytest.approx(chi2, rel=1e-3) and row.chi2_per_dof == pytest.approx(row.chi2 / row.dof)

@@ -139,12 +139,12 @@ properties:
           poor_fit_ratio: {description: "A best fit whose chi-square exceeds this many times its degrees of freedom is 'poor_fit' (the noise model does not explain it); the intervals widen by the square root of the ratio whenever it is above 1.", type: number, exclusiveMinimum: 1, default: 4.0}
           min_sigma: {description: "Smallest per-pixel noise (reflectance factor) of a measured profile: the floor under the sd a profile carries and the one estimated from it.", type: number, exclusiveMinimum: 0, default: 1.0e-5}
       blur:
-        description: "The camera's line spread (focus, sensor and the profile's resampling), which the virtual setup lacks (the paper assumes a blur-free step): a Gaussian of sd sigma_mm applied to every record before the fit (stepedge.fit.blur). 'search' chooses it, one for all materials like gamma, by the chi-square of each channel's best records; 'fixed' takes sigma_mm; 'none' fits the records as rendered."
+        description: "The camera's line spread (focus, photosites, the raw's binning), which the virtual setup lacks (the paper's Eq. 1-4 assume a blur-free step): a Gaussian of sd sigma_mm applied to every record before the fit (stepedge.fit.blur). 'measured' (the default) takes the sd the calibration measured on the bare reflector's edges (calibration.json line_spread.mean_sigma_mm) with raw input, and no blur with profile input (no capture to measure it on: give it with 'fixed'); 'fixed' takes sigma_mm; 'none' fits the records as rendered (the paper's estimator); 'search' chooses it, one for all materials like gamma, by the chi-square of each channel's best records."
         type: object
         default: {}
         additionalProperties: false
         properties:
-          mode: {description: "'search', 'fixed' or 'none'.", type: string, enum: [search, fixed, none], default: search}
+          mode: {description: "'measured', 'fixed', 'none' or 'search'.", type: string, enum: [measured, fixed, none, search], default: measured}
           sigma_mm: {description: "The line spread's sd in mm for mode 'fixed'.", type: number, minimum: 0, default: 0.0}
           max_mm: {description: Largest sd searched in mm., type: number, exclusiveMinimum: 0, default: 0.1}
           step_mm: {description: Step of the search in mm., type: number, exclusiveMinimum: 0, default: 0.005}

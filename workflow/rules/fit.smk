@@ -8,6 +8,7 @@ rule fit_global:
         store="results/dictionary/dictionary.zarr",
         calibration=PLAN.dictionary_calibration,
         reflector=PLAN.dictionary_reflector,
+        line_spread=PLAN.blur_calibration,
         profiles=expand(
             "results/materials/{material}/profiles.csv", material=PLAN.materials
         ),
@@ -27,7 +28,14 @@ rule fit_global:
         mem_mb=PLAN.fit_mem_mb,
         runtime=20,
     params:
-        config=PLAN.params("setup", "grid", "render", "fit", "materials"),
+        config=PLAN.params(
+            "setup",
+            "grid",
+            "render",
+            "fit",
+            "materials",
+            "profile.interpolation_order",
+        ),
         materials=PLAN.materials,
         version=code_version("stepedge.pipeline.fit"),
     script:

@@ -11,6 +11,7 @@ rule render_back:
         profiles="results/materials/{material}/profiles.csv",
     output:
         rendered="results/materials/{material}/rendered_back.csv",
+        agreement="results/materials/{material}/rendered_back_agreement.csv",
         figure=report(
             "results/materials/{material}/fig4_render_back.png",
             caption="../report/fig4_render_back.rst",

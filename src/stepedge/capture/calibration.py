@@ -63,6 +63,7 @@ from stepedge.capture.checker import (
     reference_patch_rgb,
 )
 from stepedge.capture.flat_field import Box, FlatField, apply_flat_field, centred_box, check_flat_field, flat_field_map
+from stepedge.capture.line_spread import LineSpread, measure_line_spread
 from stepedge.capture.linearity import (
     LINEARITY_OFFSET_MODES,
     ChannelLinearity,
@@ -100,6 +101,8 @@ __all__ = [
     "to_reflectance",
     "estimate_pixel_pitch",
     "measure_reflector_albedo",
+    "LineSpread",
+    "measure_line_spread",
     "calibrate",
     "detect_checker_corners",
     "BAND_SHAPE_NM",
@@ -120,6 +123,7 @@ class Calibration:
     flat_field: FlatField
     pitch: PitchEstimate
     reflector: ReflectorAlbedo
+    line_spread: LineSpread
     square_mm: float
     config: CalibrationSettings
     sources: Mapping[str, str]
@@ -206,6 +210,7 @@ def calibrate(
     config: CalibrationSettings,
     sources: Mapping[str, str] | None = None,
     bands: Sequence[Band] | None = None,
+    channel_offsets_px: Sequence[tuple[float, float]] | None = None,
 ) -> Calibration:
     """Run the whole calibration on developed linear images (no I/O).
 
@@ -214,7 +219,9 @@ def calibrate(
 
     Order: pixel pitch (reflector) -> flat field (region = ``flat_region_mm``
     square) -> neutral-patch linearity on the flat-fielded checker ->
-    reflector albedos on the flat-fielded, reflectance-scaled reflector image.
+    reflector albedos and the camera's line spread (:func:`measure_line_spread`, from the board's
+    edges, each channel at its sampling offset ``channel_offsets_px`` in the binned pixel) on the
+    flat-fielded, reflectance-scaled reflector image.
 
     Raises
     ------
@@ -251,6 +258,7 @@ def calibrate(
     albedo = measure_reflector_albedo(
         refl, max(3.0, config.reflector_margin_fraction * square_px), config.reflector_trim
     )
+    line_spread = measure_line_spread(refl, pitch, square_px, channel_offsets_px)
     return Calibration(
         linearity=fits,  # type: ignore[arg-type]
         neutral_reference=reference,
@@ -259,6 +267,7 @@ def calibrate(
         flat_field=ff,
         pitch=pitch,
         reflector=albedo,
+        line_spread=line_spread,
         square_mm=float(square_mm),
         config=config,
         sources=sources,

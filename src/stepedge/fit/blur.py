@@ -12,10 +12,14 @@ media that scatter more to mimic the blur.
 
 The line spread is modelled as a Gaussian of sd ``sigma_mm`` applied to every record along x
 (:func:`blur_records`). One for all materials and channels, like gamma (Eq. 3): the same camera took
-every capture. ``fit.blur.mode: search`` chooses it as the minimum over a grid of sds of the
-statistic of :mod:`stepedge.fit.intervals` summed over every channel, each channel's statistic minimised
-over its best records by Eq. 1 without blur (``fit.blur.candidates``; blurring a record changes its
-statistic a great deal but its rank by Eq. 1 little). Media that scatter blur the edge themselves,
+every capture. ``fit.blur.mode: measured`` (the default) takes the sd the calibration measured on the
+bare reflector's edges (:mod:`stepedge.capture.line_spread`, the channels' mean) with raw input, and
+none with profile input (no capture of the camera to measure it on; ``fixed`` gives it); ``none`` is
+the paper's estimator (Eqs. 1-4 on the records as rendered). ``fit.blur.mode: search`` chooses it as
+the minimum over a grid of sds of the statistic of :mod:`stepedge.fit.intervals` summed over every
+channel, each channel's statistic minimised over its best records by Eq. 1 without blur
+(``fit.blur.candidates``; blurring a record changes its statistic a great deal but its rank by Eq. 1
+little). Media that scatter blur the edge themselves,
 so only the channels with sharp edges choose the sd; a medium's own blur is the same at every sd and
 drops out of the choice. Profiles rendered without blur (the volpath validation set) choose 0.
 """
@@ -41,12 +45,14 @@ __all__ = ["BlurChoice", "blur_records", "choose_blur"]
 @dataclass(frozen=True)
 class BlurChoice:
     """The line spread the records are blurred with: ``sigma_mm``, the ``mode`` that chose it, and
-    for ``search`` the sds tried (``grid_mm``) with the summed statistic at each (``objective``)."""
+    for ``search`` the sds tried (``grid_mm``) with the summed statistic at each (``objective``), for
+    ``measured`` the measurement's standard error (``sigma_mm_stderr``)."""
 
     mode: str
     sigma_mm: float
     grid_mm: tuple[float, ...] = ()
     objective: tuple[float, ...] = ()
+    sigma_mm_stderr: float | None = None
 
 
 def blur_records(records: np.ndarray, sigma_mm: float, dx_mm: float) -> np.ndarray:
@@ -60,10 +66,20 @@ def blur_records(records: np.ndarray, sigma_mm: float, dx_mm: float) -> np.ndarr
     return out.astype(np.asarray(records).dtype, copy=False)
 
 
-def choose_blur(prepared: PreparedDictionary, measurements: Sequence[Profiles], settings: FitSettings) -> BlurChoice:
+def choose_blur(
+    prepared: PreparedDictionary,
+    measurements: Sequence[Profiles],
+    settings: FitSettings,
+    measured_mm: tuple[float, float] | None = None,
+) -> BlurChoice:
     """The camera's line spread for ``fit.blur`` (module docstring); ``prepared`` holds the records as
-    rendered."""
+    rendered, ``measured_mm`` the calibration's measured sd and its standard error (raw input; None
+    with profile input: ``measured`` is then no blur)."""
     bs = settings.blur
+    if bs.mode == "measured":
+        if measured_mm is None:
+            return BlurChoice(mode="none", sigma_mm=0.0)
+        return BlurChoice(mode="measured", sigma_mm=float(measured_mm[0]), sigma_mm_stderr=float(measured_mm[1]))
     if bs.mode == "none":
         return BlurChoice(mode="none", sigma_mm=0.0)
     if bs.mode == "fixed":

@@ -75,7 +75,7 @@ class GlobalFit:
     sub-grid best (``select``; ``fixed``: the g itself, or the range it was given; NaN otherwise),
     ``gamma_at_bound`` whether gamma sits on an end of its search range; ``blur_*`` the camera's line
     spread the records were blurred with (:mod:`stepedge.fit.blur`: its mode, sd, and the search's sds and
-    summed statistic).
+    summed statistic, or the measured sd's standard error).
     """
 
     gamma: float
@@ -97,6 +97,7 @@ class GlobalFit:
     blur_grid_mm: tuple[float, ...] = ()
     blur_objective: tuple[float, ...] = ()
     gamma_sd: float = float("nan")
+    blur_sigma_mm_stderr: float | None = None
 
 
 @dataclass(frozen=True)
@@ -138,7 +139,7 @@ class MeasurementResult:
     ``g_best`` its sub-grid best (``select``; ``fixed``: the g itself, or the range it was given),
     ``gamma_at_bound`` whether gamma sits on an end of its search range; ``blur_*`` the camera's line
     spread the records were blurred with (:mod:`stepedge.fit.blur`: its mode, sd, and the search's sds and
-    summed statistic).
+    summed statistic, or the measured sd's standard error).
     """
 
     gamma: float
@@ -162,6 +163,7 @@ class MeasurementResult:
     blur_grid_mm: tuple[float, ...] = ()
     blur_objective: tuple[float, ...] = ()
     gamma_sd: float = float("nan")
+    blur_sigma_mm_stderr: float | None = None
 
 
 def measurement_result(

@@ -1,6 +1,6 @@
-"""The calibration's files: ``results/calibration/calibration.json`` (schema ``stepedge.calibration/3``)
+"""The calibration's files: ``results/calibration/calibration.json`` (schema ``stepedge.calibration/4``)
 and ``flat_field.npz`` (the smooth relative map, block-averaged), with the values later stages read
-from them: the reflectance scale of the profiles and the reflector's albedos."""
+from them: the reflectance scale of the profiles, the reflector's albedos and the camera's line spread."""
 
 from __future__ import annotations
 
@@ -26,9 +26,15 @@ __all__ = [
     "reflectance_scale",
     "reflector_albedos",
     "calibration_channels",
+    "line_spread_sigma_mm",
+    "CALIBRATION_SCHEMA",
     "write_flat_field_npz",
     "read_flat_field_npz",
 ]
+
+
+#: The schema a calibration JSON is written in.
+CALIBRATION_SCHEMA = "stepedge.calibration/4"
 
 
 def _r(v: Any, nd: int = 6) -> Any:
@@ -37,9 +43,12 @@ def _r(v: Any, nd: int = 6) -> Any:
 
 
 def calibration_to_dict(cal: Calibration, albedos: ReflectorAlbedos | None = None) -> dict[str, Any]:
-    """JSON-serialisable layout of a calibration (schema ``stepedge.calibration/3``; /1 named the
+    """JSON-serialisable layout of a calibration (schema ``stepedge.calibration/4``; /1 named the
     reflector's albedos ``white_rgb``, ``black_rgb``, ``white_se_rgb``, ``black_se_rgb``; /3 added
-    ``reflector.albedo_meaning`` and the base albedos): every per-channel value in the order of
+    ``reflector.albedo_meaning`` and the base albedos; /4 added ``line_spread``, the camera's Gaussian
+    line spread measured on the reflector's edges, per channel ``sigma_px`` and ``sigma_mm`` with
+    their standard errors, and their mean ``mean_sigma_mm``, the one the fit blurs the records with,
+    :mod:`stepedge.capture.line_spread`): every per-channel value in the order of
     ``channels`` (the camera's R, G, B, or the configured bands, whose reference weights
     ``reference.bands`` gives instead of ``camera_sensitivities``). ``reflector.white_albedo`` and
     ``black_albedo`` are what the calibration measured, the bare print's reflectance factor in air;
@@ -63,7 +72,7 @@ def calibration_to_dict(cal: Calibration, albedos: ReflectorAlbedos | None = Non
     if cal.bands is None:
         white_point.update({"rgb_over_g": _r(wp / wp[1]), "chromaticity_rg": _r(wp[:2] / wp.sum())})
     return {
-        "schema": "stepedge.calibration/3",
+        "schema": CALIBRATION_SCHEMA,
         "channels": channels,
         "sources": dict(cal.sources),
         "reference": reference,
@@ -77,6 +86,7 @@ def calibration_to_dict(cal: Calibration, albedos: ReflectorAlbedos | None = Non
             "n_lines_y": cal.pitch.n_lines_y,
         },
         "reflector": _reflector_dict(cal, albedos),
+        "line_spread": _line_spread_dict(cal),
         "linearity": {
             name: {
                 "gain": _r(f.gain),
@@ -105,6 +115,21 @@ def calibration_to_dict(cal: Calibration, albedos: ReflectorAlbedos | None = Non
             "iso_levels_region": list(ff.iso_levels_region),
         },
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cal.config).items()},
+    }
+
+
+def _line_spread_dict(cal: Calibration) -> dict[str, Any]:
+    """The camera's line spread of :func:`calibration_to_dict` (:mod:`stepedge.capture.line_spread`)."""
+    ls = cal.line_spread
+    return {
+        "method": "Gaussian edge spread fitted to the reflector's column edges (slanted edge)",
+        "sigma_px": _r(ls.sigma_px),
+        "sigma_px_stderr": _r(ls.sigma_px_stderr),
+        "sigma_mm": _r(ls.sigma_mm, 7),
+        "sigma_mm_stderr": _r(ls.sigma_mm_stderr, 7),
+        "mean_sigma_mm": _r(ls.mean_sigma_mm, 7),
+        "mean_sigma_mm_stderr": _r(ls.mean_sigma_mm_stderr, 7),
+        "n_segments": ls.n_segments,
     }
 
 
@@ -152,6 +177,27 @@ def read_calibration_json(path: str | Path) -> dict[str, Any]:
     if d.get("schema") == "stepedge.calibration/1" and isinstance(d["reflector"], dict):
         d["reflector"] = {LEGACY_REFLECTOR_KEYS.get(k, k): v for k, v in d["reflector"].items()}
     return d
+
+
+def line_spread_sigma_mm(
+    calibration: Mapping[str, Any], source: str = "calibration.json"
+) -> tuple[float, float, float]:
+    """The camera's line spread a calibration measured: (``mean_sigma_mm``, its standard error, the
+    pixel footprint ``pixel_pitch_um`` it was measured at).
+
+    Raises
+    ------
+    ValueError
+        A calibration of a schema before ``stepedge.calibration/4``, which measured none: naming
+        ``source``, its schema and what to do.
+    """
+    ls = calibration.get("line_spread")
+    if not isinstance(ls, Mapping) or "mean_sigma_mm" not in ls:
+        raise ValueError(
+            f"{source}: schema {calibration.get('schema', 'unknown')!r} holds no measured line spread "
+            f"(since {CALIBRATION_SCHEMA}): rerun the calibration, or set fit.blur.mode to 'fixed' or 'none'"
+        )
+    return float(ls["mean_sigma_mm"]), float(ls["mean_sigma_mm_stderr"]), float(calibration["pixel_pitch_um"])
 
 
 def write_flat_field_npz(path: str | Path, ff: FlatField, step_px: int = 4) -> None:

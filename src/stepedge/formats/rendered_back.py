@@ -1,6 +1,10 @@
 """Each material's ``rendered_back.csv``: the fitted parameters rendered back in the virtual setup
-(per thickness and pixel: the rendered profile and its stderr per channel, and the measured profile
-times gamma)."""
+(per thickness and pixel: the rendered profile, blurred by the camera's line spread the fit used, and
+its stderr per channel, and the measured profile times gamma), and ``rendered_back_agreement.csv``:
+per channel, how well the rendering explains the measurement, ``chi2`` of the differences over their
+variance (the measurement's sd times gamma and the rendering's stderr in quadrature) summed over
+thicknesses and pixels, its degrees of freedom ``dof`` (the pixels less the channel's two fitted
+parameters, mu and alpha) and ``chi2_per_dof``, about 1 where the fit explains the data within noise."""
 
 from __future__ import annotations
 
@@ -11,7 +15,13 @@ import pandas as pd
 
 from stepedge.capture.profiles import Profiles
 
-__all__ = ["rendered_back_frame", "write_rendered_back_csv", "read_rendered_back_csv"]
+__all__ = [
+    "rendered_back_frame",
+    "write_rendered_back_csv",
+    "read_rendered_back_csv",
+    "agreement_frame",
+    "write_agreement_csv",
+]
 
 
 def rendered_back_frame(measurement: Profiles, rendered: np.ndarray, stderr: np.ndarray, gamma: float) -> pd.DataFrame:
@@ -42,3 +52,31 @@ def write_rendered_back_csv(
 
 def read_rendered_back_csv(path: str | Path) -> pd.DataFrame:
     return pd.read_csv(path)
+
+
+def agreement_frame(
+    measurement: Profiles, rendered: np.ndarray, stderr: np.ndarray, gamma: float, blur_sigma_mm: float
+) -> pd.DataFrame:
+    """One row per channel: ``material, channel, chi2, dof, chi2_per_dof, blur_sigma_mm`` (module
+    docstring); ``rendered``/``stderr`` are (thickness, channel, pixel), the measurement's own sd its
+    ``stderr`` (a profile without one is refused)."""
+    if measurement.stderr is None:
+        raise ValueError(f"material {measurement.material!r}: the agreement needs the profiles' sd")
+    var = (gamma * np.asarray(measurement.stderr)) ** 2 + np.asarray(stderr) ** 2
+    resid2 = (gamma * np.asarray(measurement.values) - np.asarray(rendered)) ** 2
+    chi2 = (resid2 / np.where(var > 0, var, np.inf)).sum(axis=(0, 2))
+    dof = measurement.values.shape[0] * measurement.values.shape[2] - 2
+    return pd.DataFrame(
+        {
+            "material": measurement.material,
+            "channel": list(measurement.bands),
+            "chi2": chi2,
+            "dof": dof,
+            "chi2_per_dof": chi2 / dof,
+            "blur_sigma_mm": blur_sigma_mm,
+        }
+    )
+
+
+def write_agreement_csv(path: str | Path, frame: pd.DataFrame) -> None:
+    frame.to_csv(path, index=False, float_format="%.9g")

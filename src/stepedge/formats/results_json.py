@@ -11,7 +11,8 @@ Each channel fit is flat: ``material, channel, mu_per_mm, alpha, g, fit_error, r
 (quantity -> ``[lo, hi]``), ``refined`` (``mu_per_mm, alpha, g``), ``chi2_min``, ``dof``, ``birge``,
 ``g_lo``, ``g_hi``, ``at_grid_edge``, ``refined_on_subgrid``, ``method``, ``intervals_at_g`` (the
 intervals at the refined g alone). The document's ``blur`` holds the camera's line spread the records
-were blurred with (``mode``, ``sigma_mm``, and the search's ``grid_mm`` and ``objective``).
+were blurred with (``mode``, ``sigma_mm``, the search's ``grid_mm`` and ``objective``, and a measured
+sd's standard error ``sigma_mm_stderr``).
 
 ``results/table1.json`` also carries ``provenance`` (:class:`stepedge.provenance.Provenance`): the
 software versions, the command, the config's and the dictionary's digests and the SHA-256 of every input
@@ -173,6 +174,7 @@ def _global_fields(glob: GlobalFit | MeasurementResult) -> dict[str, Any]:
             "sigma_mm": glob.blur_sigma_mm,
             "grid_mm": list(glob.blur_grid_mm),
             "objective": list(glob.blur_objective),
+            "sigma_mm_stderr": glob.blur_sigma_mm_stderr,
         },
     }
 
@@ -205,6 +207,7 @@ def _global_from_fields(d: Mapping[str, Any]) -> GlobalFit:
         blur_sigma_mm=float(d["blur"]["sigma_mm"]),
         blur_grid_mm=tuple(d["blur"]["grid_mm"]),
         blur_objective=tuple(d["blur"]["objective"]),
+        blur_sigma_mm_stderr=d["blur"].get("sigma_mm_stderr"),
     )
 
 

@@ -55,17 +55,29 @@ def calibrate_from_sheet(
         else detect_checker_corners(cc, grid, source=str(sheet.files("colour_checker")[0]))
     )
     ff = _image(sheet, "flat_field", names, saturation="error")
-    rf = _image(sheet, "reflector", names, saturation="error")
+    rf, offsets = _image_and_offsets(sheet, "reflector", names, saturation="error")
     sources = {k: ", ".join(map(str, sheet.files(k))) for k in ("colour_checker", "flat_field", "reflector")}
-    return calibrate(cc, ff, rf, corners, sheet.square_mm, settings, sources=sources, bands=bands)
+    return calibrate(
+        cc, ff, rf, corners, sheet.square_mm, settings, sources=sources, bands=bands, channel_offsets_px=offsets
+    )
 
 
 def _image(sheet: CalibrationSheet, key: str, bands: Sequence[str], **kw: Any) -> np.ndarray:
     """One calibration image with a channel per band: the one raw, or the bands' monochrome raws stacked
     (the same size each)."""
+    return _image_and_offsets(sheet, key, bands, **kw)[0]
+
+
+def _image_and_offsets(
+    sheet: CalibrationSheet, key: str, bands: Sequence[str], **kw: Any
+) -> tuple[np.ndarray, tuple[tuple[float, float], ...]]:
+    """:func:`_image` and each channel's sampling offset in its binned pixel (a colour raw's Bayer sites;
+    none for monochrome raws, whose pixels bin all four photosites)."""
     files = sheet.files(key)
     if len(files) == 1:
-        return load_raw(files[0], bands=bands, **kw).image
+        raw = load_raw(files[0], bands=bands, **kw)
+        offsets = tuple(raw.channel_offsets_px)
+        return raw.image, offsets if len(offsets) == raw.image.shape[2] else ((0.0, 0.0),) * raw.image.shape[2]
     images = [load_raw(f, bands=[b], **kw).image for f, b in zip(files, bands, strict=True)]
     for f, img in zip(files[1:], images[1:]):
         if img.shape != images[0].shape:
@@ -73,7 +85,7 @@ def _image(sheet: CalibrationSheet, key: str, bands: Sequence[str], **kw: Any) -
                 f"{sheet.path}: {key}: {f} is {img.shape[1]}x{img.shape[0]} px, {files[0]} "
                 f"{images[0].shape[1]}x{images[0].shape[0]} px: the bands' images must be of one size"
             )
-    return np.concatenate(images, axis=2)
+    return np.concatenate(images, axis=2), ((0.0, 0.0),) * len(images)
 
 
 def calibrated_albedos(

@@ -10,6 +10,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from stepedge.capture.line_spread import profile_line_spread_mm
 from stepedge.capture.profiles import Profiles
 from stepedge.config import Config, load_config
 from stepedge.fit.blur import blur_records, choose_blur
@@ -28,7 +29,7 @@ from stepedge.fit.search import (
     quadratic_coefficients,
 )
 from stepedge.fit.similarity import distance_maps
-from stepedge.formats.calibration_json import read_calibration_json
+from stepedge.formats.calibration_json import line_spread_sigma_mm, read_calibration_json
 from stepedge.formats.media import write_mitsuba_json, write_mitsuba_spectral_xml, write_mitsuba_xml
 from stepedge.formats.pbrt_media import write_pbrt_media
 from stepedge.formats.profiles_csv import read_profiles_csv
@@ -133,14 +134,21 @@ def read_measurements(materials: Sequence[str], profile_csvs: Sequence[str | Pat
 def fit_global_stage(rule: Rule) -> None:
     """The global part of the measurement: gamma by Eq. 3 and g by Eq. 4 over all materials and channels.
 
-    ``rule``: input ``store``, ``calibration`` (optional), ``profiles`` (one per material); output
-    ``measurement``, ``gamma`` (Fig. 8); params ``config``, ``materials``."""
+    ``rule``: input ``store``, ``calibration`` (optional), ``line_spread`` (optional: the calibration
+    whose measured line spread blurs the records, ``fit.blur.mode: measured`` with raw input),
+    ``profiles`` (one per material); output ``measurement``, ``gamma`` (Fig. 8); params ``config``,
+    ``materials``."""
     config, d = checked_dictionary(
         rule.params["config"], rule.input["store"], rule.path("calibration"), rule.path("reflector")
     )
     measurements = read_measurements(rule.params["materials"], rule.paths("profiles"))
     prepared = prepare(config, d, calibration_json=rule.path("calibration"))
-    blur = choose_blur(prepared, measurements, config.fit)
+    line_spread = rule.path("line_spread")
+    measured = None
+    if line_spread:  # the camera's, with the profile stage's resampling (stepedge.capture.line_spread)
+        camera_mm, camera_se, pitch_um = line_spread_sigma_mm(read_calibration_json(line_spread), str(line_spread))
+        measured = profile_line_spread_mm(camera_mm, camera_se, pitch_um, config.profile.interpolation_order)
+    blur = choose_blur(prepared, measurements, config.fit, measured)
     if blur.sigma_mm > 0:
         prepared = prepare(config, d, blur.sigma_mm, rule.path("calibration"))
         log.info(
@@ -154,6 +162,7 @@ def fit_global_stage(rule: Rule) -> None:
         blur_sigma_mm=blur.sigma_mm,
         blur_grid_mm=blur.grid_mm,
         blur_objective=blur.objective,
+        blur_sigma_mm_stderr=blur.sigma_mm_stderr,
     )
     if blur.mode == "search" and len(blur.grid_mm) > 1 and blur.sigma_mm >= blur.grid_mm[-1]:
         log.warning(

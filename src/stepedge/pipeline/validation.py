@@ -8,8 +8,9 @@ import time
 
 import numpy as np
 
+from stepedge.fit.blur import blur_records
 from stepedge.formats.profiles_csv import read_profiles_csv
-from stepedge.formats.rendered_back import write_rendered_back_csv
+from stepedge.formats.rendered_back import agreement_frame, write_agreement_csv, write_rendered_back_csv
 from stepedge.formats.results_json import read_material_fit_json
 from stepedge.io import atomic_output
 from stepedge.medium import GridPoint
@@ -33,8 +34,14 @@ def render_back_stage(rule: Rule) -> None:
     (``render.integrator``: fast or volpath, any reflector and sample roughness), with seeds from
     ``render.seed + 1`` (independent of the dictionary's paths), and write the profiles and the figure.
 
-    ``rule``: input ``calibration`` (optional), ``fit``, ``profiles``; output ``rendered``, ``figure``;
-    params ``config``; wildcard ``material``."""
+    The renderings are blurred by the camera's line spread the fit used (``fit.json``'s
+    ``at.blur_sigma_mm``, :func:`stepedge.fit.blur.blur_records`), so that they are compared with the
+    measurement as the fit compared its records; their stderr is the unblurred one (blurring averages
+    neighbouring pixels' noise down, so it is an upper bound), and the agreement per channel
+    (chi-square per degree of freedom) is logged and written.
+
+    ``rule``: input ``calibration`` (optional), ``fit``, ``profiles``; output ``rendered``,
+    ``agreement``, ``figure``; params ``config``; wildcard ``material``."""
     material = rule.wildcards["material"]
     config = effective_config(rule.params["config"], rule.path("calibration"), rule.path("reflector"))
     fit_json = rule.input["fit"]
@@ -73,6 +80,18 @@ def render_back_stage(rule: Rule) -> None:
                 time.perf_counter() - t0,
             )
     log.info("%s rendered back; %s", material, census.take().summary())
-    with atomic_output(rule.output["rendered"]) as tmp:
+    blur_mm = res.at.blur_sigma_mm
+    rendered = blur_records(rendered, blur_mm, float(meas.x_mm[1] - meas.x_mm[0]))
+    agreement = agreement_frame(meas, rendered, stderr, res.at.gamma, blur_mm)
+    for row in agreement.itertuples():
+        log.info(
+            "%s %s: rendered back, chi-square per dof %.3g (blur sd %g mm)",
+            material,
+            row.channel,
+            row.chi2_per_dof,
+            blur_mm,
+        )
+    with atomic_output(rule.output["rendered"]) as tmp, atomic_output(rule.output["agreement"]) as tmp_agreement:
         write_rendered_back_csv(tmp, meas, rendered, stderr, res.at.gamma)
+        write_agreement_csv(tmp_agreement, agreement)
         save_figure(figure_render_back(meas, rendered, res.at.gamma, fits), rule.output["figure"])

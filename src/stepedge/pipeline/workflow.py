@@ -247,6 +247,13 @@ class Plan:
         return [CALIBRATION_JSON] if self.config.albedo_source == "calibration" else []
 
     @property
+    def blur_calibration(self) -> list[str]:
+        """The calibration whose measured line spread the fit blurs the records with (``fit.blur.mode:
+        measured`` with raw captures); empty otherwise (profile input has no capture to measure it on)."""
+        measured = self.config.fit.blur.mode == "measured" and self.config.sample_input == "raw"
+        return [CALIBRATION_JSON] if measured and self.config.calibration_sheet_path is not None else []
+
+    @property
     def dictionary_reflector(self) -> list[str]:
         """The bare print's response in air the dictionary's base albedos are solved through (empty for a
         Lambertian print or a base given: then the base is the value given)."""
