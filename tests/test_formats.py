@@ -353,3 +353,28 @@ def test_the_first_recorded_command_is_kept(monkeypatch):
     )
     assert record_command(["/venv/bin/python", "-m", "snakemake", "job"]) == "snakemake --cores 2 'results/table 1.csv'"
     assert workflow_command() == "snakemake --cores 2 'results/table 1.csv'"
+
+
+def test_a_constrained_g_is_reported_once_and_no_channel_estimates_it(result, tmp_path):
+    """With g constrained (Eq. 4, fit.g.mode: select) the tables and exports give that g and its
+    selection interval once; each channel's own refined g stays in the free-g table only."""
+    from stepedge.formats.media import mitsuba_document
+
+    assert result.g_mode == "select"
+    con, free = tables.results_frame(result), tables.results_frame(result, "free")
+    assert "g_refined" not in con.columns and "g_refined" in free.columns
+    assert (con["g"] == result.g_selected).all()
+    assert (con["g_lo"] == result.g_lo).all() and (con["g_hi"] == result.g_hi).all()
+    md = tables.table1_markdown(result)
+    assert md.count("selection interval") == 1 and f"[{tables._fmt(result.g_lo)}, {tables._fmt(result.g_hi)}]" in md
+    assert "| mu_a [1/mm] |" in md and "| g |" not in md  # the refined table has no g column
+    assert "| g |" in tables.table1_markdown(result, "free")
+    results_json.write_results_json(result, tmp_path / "t.json")
+    doc = json.loads((tmp_path / "t.json").read_text())
+    assert doc["g_constrained"] == {"mode": "select", "value": result.g_selected, "lo": result.g_lo, "hi": result.g_hi}
+    media = mitsuba_document(result)
+    assert media["g_constrained"]["value"] == result.g_selected
+    assert all("g" not in ch["refined"] for chs in media["channels"].values() for ch in chs)
+    from stepedge.formats.media import channel_trust
+
+    assert all("g" in ch["refined"] for chs in channel_trust(result, "free").values() for ch in chs)

@@ -23,6 +23,8 @@ __all__ = [
     "MaterialFit",
     "MeasurementResult",
     "measurement_result",
+    "GConstraint",
+    "g_constraint",
     "STATUS_REASONS",
 ]
 
@@ -175,3 +177,23 @@ def measurement_result(
         free=tuple(free),
         **{f.name: getattr(glob, f.name) for f in dataclasses.fields(GlobalFit)},
     )
+
+
+@dataclass(frozen=True)
+class GConstraint:
+    """The anisotropy the constrained fits share: Eq. 4's choice (``mode`` ``select``) or the user's
+    (``fixed``), ``value``, and its selection interval [``lo``, ``hi``], the g consistent with every
+    material and channel (``fixed`` without a global fit: the value itself)."""
+
+    mode: str
+    value: float
+    lo: float
+    hi: float
+
+
+def g_constraint(result: GlobalFit | MeasurementResult, which: str = "constrained") -> GConstraint | None:
+    """The g the ``which`` fits were constrained to, once for all channels; None for the free fits and
+    with ``fit.g.mode`` ``free`` or ``per_material`` (each material's own g: its channels report it)."""
+    if which != "constrained" or result.g_mode not in ("select", "fixed"):
+        return None
+    return GConstraint(mode=result.g_mode, value=float(result.g_selected), lo=float(result.g_lo), hi=float(result.g_hi))

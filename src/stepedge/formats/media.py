@@ -27,6 +27,7 @@ and, in the XML, by a comment above its medium naming the channel and the reason
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from collections.abc import Mapping, Sequence
@@ -35,6 +36,7 @@ from typing import Any
 from xml.sax.saxutils import quoteattr
 
 from stepedge.fit.measurement import MeasurementResult
+from stepedge.fit.results import g_constraint
 from stepedge.formats.tables import BANDS_NOTE, Which, bands_note, channels_of, fits_by_material, fits_of
 
 __all__ = [
@@ -163,8 +165,12 @@ def mitsuba_spectral_media(
 def channel_trust(result: MeasurementResult, which: Which = "constrained") -> dict[str, list[dict[str, Any]]]:
     """Per material, every channel's status and intervals (the order of the media's rgb values)."""
     out: dict[str, list[dict[str, Any]]] = {}
+    constrained = g_constraint(result, which) is not None  # one g for all: no channel's own
     for f in fits_of(result, which):
         u = f.uncertainty
+        refined = {"mu_per_mm": u.refined.mu_per_mm, "alpha": u.refined.alpha}
+        if not constrained:
+            refined["g"] = u.refined.g
         out.setdefault(f.material, []).append(
             {
                 "channel": f.channel,
@@ -172,7 +178,7 @@ def channel_trust(result: MeasurementResult, which: Which = "constrained") -> di
                 "trusted": f.status == ("ok",),
                 "confidence": u.confidence,
                 "intervals": {q: [v.lo, v.hi] for q, v in u.intervals.items()},
-                "refined": {"mu_per_mm": u.refined.mu_per_mm, "alpha": u.refined.alpha, "g": u.refined.g},
+                "refined": refined,
             }
         )
     return out
@@ -189,6 +195,11 @@ def spectral_wavelengths(
     return {c: float(wavelengths_nm[c]) for c in channels}  # type: ignore[arg-type]
 
 
+def _g_constrained(result: MeasurementResult, which: Which) -> dict[str, Any] | None:
+    gc = g_constraint(result, which)
+    return None if gc is None else dataclasses.asdict(gc)
+
+
 def mitsuba_document(
     result: MeasurementResult,
     which: Which = "constrained",
@@ -196,13 +207,16 @@ def mitsuba_document(
     wavelengths_nm: Mapping[str, float | None] | None = None,
 ) -> dict[str, Any]:
     """Media plus their unit, bands and trust: ``{"scene_unit_mm", "sigma_t_unit", "bands", "gamma",
-    "media": {...}, "channels": {material: [...]}}``; with every band's wavelength (``wavelengths_nm``,
-    band name -> nm) also ``"wavelength_nm"`` and ``"spectral_media"`` (:func:`mitsuba_spectral_media`)."""
+    "g_constrained", "media": {...}, "channels": {material: [...]}}`` (``g_constrained``: the g the fits
+    share and its selection interval, null with g free or per material); with every band's wavelength
+    (``wavelengths_nm``, band name -> nm) also ``"wavelength_nm"`` and ``"spectral_media"``
+    (:func:`mitsuba_spectral_media`)."""
     doc = {
         "scene_unit_mm": scene_unit_mm,
         "sigma_t_unit": f"1/scene unit (scene unit = {scene_unit_mm:g} mm); extinction = scale * sigma_t",
         "bands": bands_note(channels_of(result, which)),
         "gamma": result.gamma,
+        "g_constrained": _g_constrained(result, which),
         "media": mitsuba_media(result, which, scene_unit_mm),
         "channels": channel_trust(result, which),
     }

@@ -39,6 +39,7 @@ from stepedge.fit.measurement import (
     RecordMatch,
     measurement_result,
 )
+from stepedge.fit.results import g_constraint
 from stepedge.fit.slices import Uncertainty
 from stepedge.medium import Medium
 from stepedge.provenance import InputFile, Provenance
@@ -212,11 +213,14 @@ def _global_from_fields(d: Mapping[str, Any]) -> GlobalFit:
 
 
 def result_to_dict(result: MeasurementResult) -> dict[str, Any]:
-    """Plain-JSON dict of a :class:`MeasurementResult` (floats, lists, dicts): the global fit's fields
-    and the channel fits."""
+    """Plain-JSON dict of a :class:`MeasurementResult` (floats, lists, dicts): the global fit's fields,
+    the g the constrained fits share once (``g_constrained``: ``mode, value, lo, hi``, null with g free
+    or per material; :func:`stepedge.fit.results.g_constraint`) and the channel fits."""
+    gc = g_constraint(result)
     return {
         "schema": SCHEMA,
         **_global_fields(result),
+        "g_constrained": None if gc is None else dataclasses.asdict(gc),
         "constrained": [_fit_to_dict(f) for f in result.constrained],
         "free": [_fit_to_dict(f) for f in result.free],
     }

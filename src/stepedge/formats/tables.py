@@ -21,6 +21,7 @@ from scipy import stats
 from stepedge.config import DEFAULT_BANDS
 from stepedge.fit.chi2 import QUANTITIES, quantity_values
 from stepedge.fit.measurement import ChannelFit, MeasurementResult
+from stepedge.fit.results import g_constraint
 from stepedge.provenance import Provenance
 
 #: Status reasons that come with a thickness suggestion (Sect. 6: a thinner or thicker sample).
@@ -121,8 +122,12 @@ def results_frame(
     and ``<name>_refined``, the derived ones also ``<name>`` (of the grid record); chi2_reduced
     (the statistic over its degrees of freedom at the refined estimate), interval_method and
     dominant_uncertainty (the covariance term with the largest share of the estimate's uncertainty:
-    ``noise``, ``dictionary``, ``thickness``, ``reflector_white``, ...).
+    ``noise``, ``dictionary``, ``thickness``, ``reflector_white``, ...). With g
+    constrained (:func:`stepedge.fit.results.g_constraint`) no channel estimates g: ``g`` is the
+    constrained value and ``g_lo``/``g_hi`` its selection interval on every row, and there is no
+    ``g_refined`` (the free-g table and ``per_material`` keep it).
     """
+    constrained = g_constraint(result, which) is not None
     codes = dict(codes or {})
     rows = []
     for f in fits_of(result, which):
@@ -165,7 +170,8 @@ def results_frame(
             if q not in row:
                 row[q] = float(grid[q])
             row[f"{q}_lo"], row[f"{q}_hi"] = u.intervals[q].lo, u.intervals[q].hi
-            row[f"{q}_refined"] = float(ref[q])
+            if not (constrained and q == "g"):
+                row[f"{q}_refined"] = float(ref[q])
         row["chi2_reduced"] = u.chi2_min / max(u.dof, 1)
         row["interval_method"] = u.method
         row["dominant_uncertainty"] = u.dominant
@@ -233,26 +239,20 @@ def table1_markdown(
             + [cell(c, "fit_error") for c in chans]
         )
         lines.append("| " + " | ".join(cells) + " |")
-    gs = sorted(set(df["g"]))
-    g_text = (
-        f"g = {_fmt(gs[0])}" if len(gs) == 1 else ("g per material" if result.g_mode == "per_material" else "g free")
-    )
     conf = f"{100 * result.confidence:g} %"
-    lines.append("")
-    lines.append(
-        f"Constrained to {g_text}; gamma = {_fmt(result.gamma)}"
-        f"{' (at an end of its search range)' if result.gamma_at_bound else ''}"
-        f"{_gamma_interval(result)}, "
-        f"lambda = {_fmt(result.lambda_)}; records blurred by the camera's line spread, sd "
-        f"{_fmt(result.blur_sigma_mm)} mm (fit.blur: {result.blur_mode}). Bold: a channel whose status is "
-        "not ok (below)."
-    )
+    gc = g_constraint(result, which)
+    lines += ["", _caption(result, df, which, conf)]
+    g_col = [] if gc is not None else ["g"]
     lines += [
         "",
-        f"Refined estimates and {conf} intervals [lo, hi] (the interval statistic of stepedge.fit.intervals):",
+        f"Refined estimates and {conf} intervals [lo, hi] (the interval statistic of stepedge.fit.intervals"
+        + ("; mu and alpha over the g consistent with the data, above" if gc is not None else "")
+        + "):",
         "",
-        "| Material | ch | mu [1/mm] | alpha | g | mu_a [1/mm] | mu_s' [1/mm] | status | dominant uncertainty |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| Material | ch | mu [1/mm] | alpha | "
+        + "".join(f"{c} | " for c in g_col)
+        + "mu_a [1/mm] | mu_s' [1/mm] | status | dominant uncertainty |",
+        "|---|---|---|---|" + "---|" * len(g_col) + "---|---|---|---|",
     ]
     for _, r in df.iterrows():
 
@@ -260,9 +260,10 @@ def table1_markdown(
             return f"{_fmt(r[q + '_refined'])} [{_fmt(r[q + '_lo'])}, {_fmt(r[q + '_hi'])}]"
 
         lines.append(
-            f"| {r['material']} | {r['channel']} | {iv('mu_per_mm')} | {iv('alpha')} | {iv('g')} | "
-            f"{iv('mu_a_per_mm')} | {iv('mu_s_reduced_per_mm')} | {r['status'].replace(';', ', ')} | "
-            f"{r['dominant_uncertainty'] or 'n/a'} |"
+            f"| {r['material']} | {r['channel']} | {iv('mu_per_mm')} | {iv('alpha')} | "
+            + "".join(f"{iv(c)} | " for c in g_col)
+            + f"{iv('mu_a_per_mm')} | {iv('mu_s_reduced_per_mm')} | {r['status'].replace(';', ', ')} | "
+            + f"{r['dominant_uncertainty'] or 'n/a'} |"
         )
     dominant = sorted({d for d in df["dominant_uncertainty"] if d})
     if dominant:
@@ -288,6 +289,30 @@ def _gamma_interval(result: MeasurementResult) -> str:
     return (
         f" +- {_fmt(sd)} ({_fmt(100 * result.confidence)} % interval [{_fmt(lo)}, {_fmt(hi)}], from the summed "
         "statistic's curvature; in every channel's intervals)"
+    )
+
+
+def _caption(result: MeasurementResult, df: pd.DataFrame, which: Which, conf: str) -> str:
+    """The line under Table 1: the g the fits were made at (the constrained g and its selection
+    interval once), gamma, lambda and the line spread."""
+    gs = sorted(set(df["g"]))
+    g_text = (
+        f"g = {_fmt(gs[0])}" if len(gs) == 1 else ("g per material" if result.g_mode == "per_material" else "g free")
+    )
+    gc = g_constraint(result, which)
+    if gc is not None:
+        how = "Eq. 4 over every material and channel" if gc.mode == "select" else "fixed by fit.g.value"
+        g_text = (
+            f"g = {_fmt(gc.value)} ({how}; its selection interval, the g consistent with every material and "
+            f"channel at {conf}: [{_fmt(gc.lo)}, {_fmt(gc.hi)}]; no channel estimates its own g)"
+        )
+    return (
+        f"Constrained to {g_text}; gamma = {_fmt(result.gamma)}"
+        f"{' (at an end of its search range)' if result.gamma_at_bound else ''}"
+        f"{_gamma_interval(result)}, "
+        f"lambda = {_fmt(result.lambda_)}; records blurred by the camera's line spread, sd "
+        f"{_fmt(result.blur_sigma_mm)} mm (fit.blur: {result.blur_mode}). Bold: a channel whose status is "
+        "not ok (below)."
     )
 
 
