@@ -217,12 +217,14 @@ def paper_dictionary(args, data, n_set_needed: float) -> None:
     )
     scan_mu = [1.0, 2.0, 4.0, 8.0, 14.0, 20.0, 30.0]
     lanes = r.paths_per_set // r.passes  # the paper's paths per pass, in 4 passes
-    scan = dataclasses.replace(r, paths_per_set=4 * lanes, passes=4, threads=args.threads)
-    # the dictionary's record derivatives (setup.uncertainty), their geometric sides on the same share of passes
+    # the dictionary's record derivatives (setup.uncertainty), their geometric sides on the same share of
+    # passes: 4 passes of the paper's, or as many as that share needs to be a whole pass
     derivs = derivative_parameters(cfg)
     u = cfg.setup.uncertainty
     share = u.geometric_passes(r.passes) / r.passes
-    setup = dataclasses.replace(cfg.setup, uncertainty=dataclasses.replace(u, derivative_passes=round(4 * share)))
+    n_scan = max(4, round(1 / share)) if share > 0 else 4
+    scan = dataclasses.replace(r, paths_per_set=n_scan * lanes, passes=n_scan, threads=args.threads)
+    setup = dataclasses.replace(cfg.setup, uncertainty=dataclasses.replace(u, derivative_passes=round(n_scan * share)))
     print(
         f"   with the record derivatives {', '.join(derivs) or 'none'} (geometric sides on {share:.0%} of the passes)"
     )
@@ -237,7 +239,7 @@ def paper_dictionary(args, data, n_set_needed: float) -> None:
             wall[t].append((time.perf_counter() - t0) / scan.paths_per_set)
             cpu[t].append((time.process_time() - c0) / scan.paths_per_set)
         print(
-            f"   t {t}: s per set of {scan.paths_per_set} paths (4 passes of {lanes}), wall (CPU): "
+            f"   t {t}: s per set of {scan.paths_per_set} paths ({n_scan} passes of {lanes}), wall (CPU): "
             + " ".join(
                 f"mu {mu:g}: {w * scan.paths_per_set:.2f} ({c * scan.paths_per_set:.2f})"
                 for mu, w, c in zip(scan_mu, wall[t], cpu[t])

@@ -188,9 +188,9 @@ class SetupUncertainty:
 
     def geometric_passes(self, passes: int) -> int:
         """How many of a path set's ``passes`` also trace the geometric derivatives' sides (the first ones):
-        ``derivative_passes`` as given, by default a quarter of them and at least 2 (a derivative's
+        ``derivative_passes`` as given, by default an eighth of them and at least 2 (a derivative's
         standard error needs two), never more than ``passes``."""
-        n = self.derivative_passes if self.derivative_passes is not None else max(2, passes // 4)
+        n = self.derivative_passes if self.derivative_passes is not None else max(2, passes // 8)
         return min(int(n), int(passes))
 
     def geometric_sd(self) -> dict[str, float]:
