@@ -33,10 +33,10 @@ __all__ = [
 def thickness_sd(prepared: PreparedDictionary, meas: Profiles) -> np.ndarray:
     """The sd of each of a measurement's sample thicknesses (mm): the sample sheet's
     ``thickness_sd_mm`` where the measurement carries one, else ``setup.uncertainty.thickness_mm``."""
-    given = getattr(meas, "thickness_sd_mm", None)
+    given = meas.thickness_sd_mm  # empty when the sheet gives none; NaN at a thickness it gives none for
     out = np.full(len(meas.thickness_mm), prepared.thickness_sd_mm)
-    if given is not None:
-        values = np.array([np.nan if v is None else float(v) for v in np.ravel(given)])
+    if len(given):
+        values = np.array([np.nan if v is None else float(v) for v in given])
         out = np.where(np.isfinite(values), values, out)
     return out
 

@@ -190,9 +190,7 @@ def write_store(
     integrity manifest (:func:`store_manifest`) and ``complete: true`` last (derivatives too)."""
     import zarr
 
-    shape = records.shape
-    codecs = _codecs()
-    every_chunk = {"write_empty_chunks": True}
+    shape, codecs, every_chunk = records.shape, _codecs(), {"write_empty_chunks": True}
     with atomic_output(path) as tmp:
         root = zarr.open_group(str(tmp), mode="w", zarr_format=3)
         chunks = (1, 1, *shape[2:])
