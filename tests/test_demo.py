@@ -224,19 +224,33 @@ def test_table1_matches_the_paper(demo_run):
 
 
 @pytest.mark.slow
-def test_the_line_spread_is_the_one_the_calibration_measured(demo_run):
-    """The camera's line spread the fit blurred the records with (fit.blur: measured) is the one the
-    calibration measured on the bare reflector's edges, with the profile stage's resampling
-    (tests/test_line_spread.py checks the measurement against the demo camera's defocus)."""
-    from stepedge.capture.line_spread import profile_line_spread_mm
-    from stepedge.formats.calibration_json import line_spread_sigma_mm, read_calibration_json
+def test_the_line_spread_is_the_one_between_truth_and_profiles(demo_run):
+    """The camera's line spread the fit chose (fit.blur: search) is the Gaussian that best maps the
+    records the captures were made from onto the extracted profiles, fitted here independently at the
+    channels with sharp edges (least squares within half a millimetre of the edge)."""
+    from scipy.ndimage import gaussian_filter1d
+
     from stepedge.formats.results_json import read_results_json
 
-    result = read_results_json(demo_run / "results" / "table1.json")
-    cal = read_calibration_json(demo_run / "results" / "calibration" / "calibration.json")
-    sigma, se = profile_line_spread_mm(*line_spread_sigma_mm(cal), 1)
-    assert result.blur_mode == "measured"
-    assert result.blur_sigma_mm == pytest.approx(sigma) and result.blur_sigma_mm_stderr == pytest.approx(se)
+    chosen = read_results_json(demo_run / "results" / "table1.json").blur_sigma_mm
+    truth = pd.read_csv(demo_run / "resources" / "demo" / "truth_profiles.csv")
+    sigmas_px = np.arange(0.0, 2.0001, 0.05)
+    cost = np.zeros(sigmas_px.size)
+    dx = None
+    for material in ("Yellow", "Magenta", "PureWhite"):
+        prof = pd.read_csv(demo_run / "results" / "materials" / material / "profiles.csv")
+        for t in (0.5, 1.0):
+            p = prof[prof.thickness_mm == t].sort_values("x_mm")
+            x = p["x_mm"].to_numpy()
+            dx = float(x[1] - x[0])
+            near = np.abs(x) < 0.5
+            for ch in "RGB":
+                a = truth[(truth.material == material) & (truth.thickness_mm == t)][ch].to_numpy()
+                for i, s in enumerate(sigmas_px):
+                    b = gaussian_filter1d(a, s, mode="nearest") if s > 0 else a
+                    cost[i] += float((((p[ch].to_numpy() - b) / p[f"{ch}_sd"].to_numpy())[near] ** 2).sum())
+    independent = float(sigmas_px[int(np.argmin(cost))]) * dx
+    assert abs(chosen - independent) <= 0.005, (chosen, independent)
 
 
 @pytest.mark.slow
