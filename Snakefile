@@ -23,6 +23,7 @@ include: "workflow/rules/fit.smk"
 include: "workflow/rules/validation.smk"
 include: "workflow/rules/robustness.smk"
 include: "workflow/rules/planning.smk"
+include: "workflow/rules/chart.smk"
 
 
 rule all:

@@ -46,6 +46,10 @@ properties:
     description: "Calibration sheet (YAML: colour_checker, flat_field, reflector raw files, each a file or, with several bands other than R, G, B, a mapping band -> file; square_mm, checker_corners_px); null when no photographs are calibrated."
     type: ["string", "null"]
     default: config/calibration.yaml
+  chart_sheet:
+    description: "Colour-chart sheet (TSV: patch, recipe as volume fractions of the materials, capture, patch location) for the channels the step edge cannot resolve (status flat_mu; paper Sect. 6); null (the default): no chart. A chart renders the semi-infinite patch table results/dictionary/chart_table.json (rule chart_table) over grid.g."
+    type: ["string", "null"]
+    default: null
   calibration:
     description: Settings of the calibration stage (Sect. 5.2).
     type: object

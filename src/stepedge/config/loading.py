@@ -55,6 +55,8 @@ class Config:
     #: the base albedos once they are solved (:func:`stepedge.render.bare_print.resolve_reflector`)
     reflector_albedos: ReflectorAlbedos
     raw: Mapping[str, Any]
+    #: the colour-chart sheet (``chart_sheet``), resolved; None: no chart
+    chart_sheet_path: str | None = None
 
 
 def uses_calibration(config: Config) -> bool:
@@ -175,7 +177,7 @@ def load_config(data: Mapping[str, Any] | None, base_dir: str | Path = ".", *, s
         raise ConfigError(problems_message("invalid configuration", [error_key(e) for e in errors]))
     _check_cross_keys(raw)
     paths: dict[str, str | None] = {}
-    for key in ("samples", "calibration_sheet"):
+    for key in ("samples", "calibration_sheet", "chart_sheet"):
         value = raw[key]
         if value is not None:
             p = Path(value)
@@ -209,6 +211,7 @@ def load_config(data: Mapping[str, Any] | None, base_dir: str | Path = ".", *, s
         albedo_source=albedo_source,
         reflector_albedos=setup.reflector.given_albedos(),
         raw=raw,
+        chart_sheet_path=paths["chart_sheet"],
     )
 
 

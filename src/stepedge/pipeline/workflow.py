@@ -55,6 +55,7 @@ __all__ = [
     "FLAT_FIELD_NPZ",
     "STORE",
     "REFLECTOR_RESPONSE",
+    "CHART_TABLE",
     "needs_reflector_response",
     "cached_reflector_response",
     "Plan",
@@ -118,6 +119,7 @@ CALIBRATION_JSON = "results/calibration/calibration.json"
 FLAT_FIELD_NPZ = "results/calibration/flat_field.npz"
 STORE = "results/dictionary/dictionary.zarr"
 REFLECTOR_RESPONSE = "results/dictionary/reflector_response.json"
+CHART_TABLE = "results/dictionary/chart_table.json"
 
 
 def needs_reflector_response(config: Config) -> bool:
@@ -204,6 +206,8 @@ class Plan:
         ]
         if self.calibration_files:
             targets += ["results/calibration/calibration.json"]
+        if self.config.chart_sheet_path is not None:
+            targets += [CHART_TABLE]
         if self.materials:
             targets += ["results/table1.csv"]
             targets += [
