@@ -1,0 +1,321 @@
+"""The channels a step edge cannot resolve, fitted together with a printed colour chart (paper Sect. 6).
+
+A channel whose step-edge statistic is flat along mu (status ``flat_mu``: too absorbing for the
+samples' thicknesses) is still bounded by the step edge; a chart of patches printed from known
+recipes (volume fractions of the materials) adds what the step edge lacks. A patch is optically
+thick, so its reflectance factor in a band is the table's R(alpha, g) (:mod:`stepedge.render.chart`)
+at the mixture's alpha and g (:func:`stepedge.render.chart.mix_media`), which depend on every
+material in the recipe's medium in that band. The problem channels lie in different bands, so per
+band this is a low-dimensional fit: the materials the step edge resolves keep their media, and the
+unresolved one (or ones) is fitted to
+
+    chi2(mu, alpha) = chi2_edge(mu, alpha) + sum_p (R_p(mu, alpha) - m_p)^2 / (sd_p^2 + se_p^2)
+
+with ``chi2_edge`` the step edge's statistic of that channel (:mod:`stepedge.fit.chi2`), ``m_p`` and
+``sd_p`` a patch's measured reflectance factor and its standard deviation and ``se_p`` the table's
+Monte Carlo error there, at the step edge's g (the paper kept g fixed too). The search is brute force
+over the dictionary's (mu, alpha) records at that g, then refined continuously (Nelder-Mead in log mu
+and logit alpha, the step edge's statistic on its continuous model :func:`stepedge.fit.chi2.chi2_at`);
+several unresolved channels in one band are searched in turn until their choice holds. The intervals
+are those of the step edge's statistic (:func:`stepedge.fit.intervals.chi2_threshold`, with the
+dictionary's own Monte Carlo spread :func:`stepedge.fit.chi2.dictionary_spread`): every quantity
+over the (mu, alpha) whose total statistic is within the threshold of its minimum, on a lattice of a
+tenth of a grid step around the consistent records. The channel's status is ``from_chart``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from stepedge.fit.chi2 import (
+    QUANTITIES,
+    ChannelData,
+    chi2_at,
+    dictionary_spread,
+    grid_chi2,
+    quantity_values,
+    theta_axes,
+)
+from stepedge.fit.intervals import Interval, chi2_threshold
+from stepedge.fit.results import ChannelFit
+from stepedge.fit.search import PreparedDictionary
+from stepedge.fit.slices import Uncertainty
+from stepedge.medium import Medium
+from stepedge.render.chart import ChartTable
+
+__all__ = [
+    "FROM_CHART",
+    "ChartPatch",
+    "ChartChannel",
+    "ChartFit",
+    "predict_patches",
+    "chart_chi2",
+    "fit_band_from_chart",
+]
+
+#: The status of a channel whose value comes from the chart (with the step edge)
+FROM_CHART = "from_chart"
+#: Lattice points per grid step of the intervals' sub-grid
+_SUBSTEPS = 10
+
+
+@dataclass(frozen=True)
+class ChartPatch:
+    """One printed patch: its id, recipe (material -> volume fraction, summing to 1), and its measured
+    reflectance factor and standard deviation per band."""
+
+    patch_id: str
+    fractions: Mapping[str, float]
+    reflectance: Mapping[str, float]
+    sd: Mapping[str, float]
+
+
+@dataclass(frozen=True, eq=False)
+class ChartChannel:
+    """An unresolved channel of the step edge: the material and its statistic's data
+    (:class:`stepedge.fit.chi2.ChannelData`)."""
+
+    material: str
+    data: ChannelData
+
+
+@dataclass(frozen=True)
+class ChartFit:
+    """A channel fitted with the chart: its best record ``medium`` at the step edge's g, its uncertainty
+    (intervals of the total statistic, ``method`` "chart"), its status, the patches used and the
+    chart's and step edge's parts of the statistic at the refined estimate."""
+
+    material: str
+    channel: str
+    medium: Medium
+    uncertainty: Uncertainty
+    status: tuple[str, ...]
+    patches: tuple[str, ...]
+    chi2_chart: float
+    chi2_edge: float
+
+    def channel_fit(self, step_edge: ChannelFit) -> ChannelFit:
+        """The step edge's fit of the channel with this one's value, intervals and status."""
+        return dataclasses.replace(step_edge, medium=self.medium, uncertainty=self.uncertainty, status=self.status)
+
+
+def predict_patches(
+    table: ChartTable, patches: Sequence[ChartPatch], media: Mapping[str, Sequence[Medium]] | Mapping[str, Medium]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The predicted reflectance factor of every patch (patches, n) for ``n`` candidate media per material
+    (a material's medium, or a sequence of ``n`` of them, broadcast), by the mixture rule, and the table's
+    Monte Carlo error there."""
+    names = sorted({m for p in patches for m in p.fractions})
+    cand = {m: ([media[m]] if isinstance(media[m], Medium) else list(media[m])) for m in names}
+    n = max(len(v) for v in cand.values())
+    mu_s = {m: np.broadcast_to([c.mu_s_per_mm for c in cand[m]], (n,)) for m in names}
+    mu_a = {m: np.broadcast_to([c.mu_a_per_mm for c in cand[m]], (n,)) for m in names}
+    gs = {m: np.broadcast_to([c.g for c in cand[m]], (n,)) for m in names}
+    alpha, g = [], []
+    for p in patches:
+        s = sum(f * mu_s[m] for m, f in p.fractions.items())
+        a = sum(f * mu_a[m] for m, f in p.fractions.items())
+        sg = sum(f * mu_s[m] * gs[m] for m, f in p.fractions.items())
+        alpha.append(np.where(s + a > 0, s / np.maximum(s + a, 1e-300), 0.0))
+        g.append(np.where(s > 0, sg / np.maximum(s, 1e-300), 0.0))
+    alpha_a, g_a = np.array(alpha), np.array(g)
+    return table.reflectance(alpha_a, g_a), table.reflectance_stderr(alpha_a, g_a)
+
+
+def chart_chi2(
+    table: ChartTable,
+    patches: Sequence[ChartPatch],
+    band: str,
+    media: Mapping[str, Sequence[Medium]] | Mapping[str, Medium],
+) -> np.ndarray:
+    """The chart's statistic in ``band`` for ``n`` candidate media (n,): the squared residuals of the patches
+    over their measured variance plus the table's Monte Carlo variance."""
+    pred, se = predict_patches(table, patches, media)
+    m = np.array([[p.reflectance[band]] for p in patches])
+    sd = np.array([[p.sd[band]] for p in patches])
+    return (((pred - m) ** 2) / (sd**2 + se**2)).sum(axis=0)
+
+
+def _medium(g: float, log_mu: float, logit_alpha: float) -> Medium:
+    v = quantity_values(np.array([g, log_mu, logit_alpha]))
+    return Medium(mu_per_mm=float(v["mu_per_mm"]), alpha=float(v["alpha"]), g=float(v["g"]))
+
+
+@dataclass(frozen=True, eq=False)
+class _Band:
+    """One band's search: the records at the step edge's g, as media, and the patches that use them."""
+
+    prepared: PreparedDictionary
+    table: ChartTable
+    used: Sequence[ChartPatch]
+    band: str
+    g: float
+    records: np.ndarray
+    candidates: list[Medium]
+
+    def total(self, data: ChannelData, material: str, others: Mapping[str, Medium], theta: np.ndarray) -> np.ndarray:
+        """The total statistic of ``material``'s channel at points ``theta`` (n, 2) in (log mu, logit alpha)."""
+        th = np.atleast_2d(theta)
+        edge = chi2_at(self.prepared, data, np.column_stack([np.full(th.shape[0], self.g), th]))
+        media: dict[str, Sequence[Medium] | Medium] = dict(others)
+        media[material] = [_medium(self.g, a, b) for a, b in th]
+        return edge + chart_chi2(self.table, self.used, self.band, media)
+
+    def records_total(self, edge: np.ndarray, material: str, others: Mapping[str, Medium]) -> np.ndarray:
+        media: dict[str, Sequence[Medium] | Medium] = dict(others)
+        media[material] = self.candidates
+        return edge + chart_chi2(self.table, self.used, self.band, media)
+
+
+def _search(b: _Band, known: Mapping[str, Medium], unresolved: Sequence[ChartChannel], rounds: int) -> dict[str, int]:
+    """Brute force over the records: from the step edge's own best records, each unresolved channel in
+    turn over every record, the others held, until the choice holds."""
+    edge = {c.material: grid_chi2(b.prepared, c.data, b.records) for c in unresolved}
+    choice = {c.material: int(np.argmin(edge[c.material])) for c in unresolved}
+    for _ in range(rounds):
+        before = dict(choice)
+        for c in unresolved:
+            others = dict(known)
+            others.update({m: b.candidates[i] for m, i in choice.items() if m != c.material})
+            choice[c.material] = int(np.argmin(b.records_total(edge[c.material], c.material, others)))
+        if choice == before:
+            break
+    return choice
+
+
+def _region(
+    b: _Band, c: ChartChannel, others: Mapping[str, Medium], x: np.ndarray, level: float
+) -> tuple[dict[str, Interval], bool]:
+    """The intervals of every quantity over the (mu, alpha) whose total statistic is within ``level``: a
+    lattice of a tenth of a grid step over the consistent records' box (and a step around it); whether
+    the region reaches the grid's edge."""
+    _, lmu, lal = theta_axes(b.prepared)
+    step = np.array([np.median(np.diff(lmu)), np.median(np.diff(lal))])
+    lo, hi = np.array([lmu.min(), lal.min()]), np.array([lmu.max(), lal.max()])
+    ok = b.records_total(grid_chi2(b.prepared, c.data, b.records), c.material, others) <= level
+    pts = np.array([[np.log(m.mu_per_mm), np.log(m.alpha / (1.0 - m.alpha))] for m in b.candidates])[ok]
+    pts = np.vstack([pts, x])
+    box_lo = np.maximum(pts.min(axis=0) - step, lo)
+    box_hi = np.minimum(pts.max(axis=0) + step, hi)
+    n = np.maximum(3, np.ceil((box_hi - box_lo) / step * _SUBSTEPS).astype(int) + 1)
+    la, lb = np.meshgrid(
+        np.linspace(box_lo[0], box_hi[0], n[0]), np.linspace(box_lo[1], box_hi[1], n[1]), indexing="ij"
+    )
+    lattice = np.column_stack([la.ravel(), lb.ravel()])
+    inside = lattice[b.total(c.data, c.material, others, lattice) <= level]
+    region = np.vstack([inside, x])
+    values = quantity_values(np.column_stack([np.full(region.shape[0], b.g), region]))
+    intervals = {q: Interval(lo=float(values[q].min()), hi=float(values[q].max())) for q in QUANTITIES}
+    at_edge = bool(np.any(region <= lo + 1e-9) or np.any(region >= hi - 1e-9))
+    return intervals, at_edge
+
+
+def _fit_channel(b: _Band, c: ChartChannel, others: Mapping[str, Medium], best: int, confidence: float) -> ChartFit:
+    """One unresolved channel from its best record: refined (Nelder-Mead), its intervals and status."""
+    from scipy.optimize import minimize
+
+    m0 = b.candidates[best]
+    x0 = np.array([np.log(m0.mu_per_mm), np.log(m0.alpha / (1.0 - m0.alpha))])
+    _, lmu, lal = theta_axes(b.prepared)
+    lo, hi = np.array([lmu.min(), lal.min()]), np.array([lmu.max(), lal.max()])
+    opt = minimize(
+        lambda x: float(b.total(c.data, c.material, others, np.clip(x, lo, hi))[0]),
+        x0,
+        method="Nelder-Mead",
+        options={"xatol": 1e-4, "fatol": 1e-4},
+    )
+    x = np.clip(opt.x, lo, hi)
+    chi_min = float(b.total(c.data, c.material, others, x)[0])
+    start = float(b.total(c.data, c.material, others, x0)[0])
+    if start < chi_min:
+        x, chi_min = x0, start
+    dof = int(c.data.a.size + len(b.used) - 2)
+    spread = dictionary_spread(b.prepared, c.data, int(b.records[best]))
+    threshold, birge = chi2_threshold(confidence, chi_min, dof, spread)
+    intervals, at_edge = _region(b, c, others, x, chi_min + threshold)
+    refined = _medium(b.g, float(x[0]), float(x[1]))
+    uncertainty = Uncertainty(
+        confidence=confidence,
+        intervals=intervals,
+        refined=refined,
+        chi2_min=chi_min,
+        dof=dof,
+        birge=birge,
+        g_lo=b.g,
+        g_hi=b.g,
+        at_grid_edge=at_edge,
+        refined_on_subgrid=True,
+        method="chart",
+        intervals_at_g=intervals,
+    )
+    edge_min = float(chi2_at(b.prepared, c.data, np.array([[b.g, x[0], x[1]]]))[0])
+    return ChartFit(
+        material=c.material,
+        channel=b.band,
+        medium=m0,
+        uncertainty=uncertainty,
+        status=(FROM_CHART,) + (("interval_at_grid_edge",) if at_edge else ()),
+        patches=tuple(p.patch_id for p in b.used),
+        chi2_chart=chi_min - edge_min,
+        chi2_edge=edge_min,
+    )
+
+
+def fit_band_from_chart(
+    prepared: PreparedDictionary,
+    table: ChartTable,
+    patches: Sequence[ChartPatch],
+    band: str,
+    known: Mapping[str, Medium],
+    unresolved: Sequence[ChartChannel],
+    *,
+    g: float,
+    confidence: float,
+    rounds: int = 4,
+) -> list[ChartFit]:
+    """The unresolved channels of ``band`` fitted with the chart (module docstring): the materials of
+    ``known`` keep their media (the step edge's refined ones), the ``unresolved`` are searched at the step
+    edge's ``g``. Returns their fits (:class:`ChartFit`), status ``from_chart``, with the intervals of the
+    total statistic.
+
+    Raises
+    ------
+    ValueError
+        A patch whose recipe names a material neither known nor unresolved, or no patch with a material
+        of the unresolved channels.
+    """
+    names = {c.material for c in unresolved}
+    used = [p for p in patches if names & set(p.fractions)]
+    if not used:
+        raise ValueError(f"band {band}: no chart patch contains {sorted(names)}: the chart cannot resolve them")
+    for p in used:
+        missing = set(p.fractions) - names - set(known)
+        if missing:
+            raise ValueError(f"chart patch {p.patch_id}: {sorted(missing)} have no medium in band {band}")
+    gi = int(np.argmin(np.abs(prepared.g - g)))
+    g0 = float(prepared.g[gi])
+    n_mu, n_al = prepared.mu_per_mm.size, prepared.alpha.size
+    mu_r, al_r = np.repeat(prepared.mu_per_mm, n_al), np.tile(prepared.alpha, n_mu)
+    b = _Band(
+        prepared=prepared,
+        table=table,
+        used=used,
+        band=band,
+        g=g0,
+        records=gi * n_mu * n_al + np.arange(n_mu * n_al),
+        candidates=[Medium(mu_per_mm=float(m), alpha=float(a), g=g0) for m, a in zip(mu_r, al_r, strict=True)],
+    )
+    choice = _search(b, known, unresolved, rounds)
+    current = {m: b.candidates[i] for m, i in choice.items()}
+    fits = []
+    for c in unresolved:
+        others = dict(known)
+        others.update({m: v for m, v in current.items() if m != c.material})
+        fit = _fit_channel(b, c, others, choice[c.material], confidence)
+        current[c.material] = fit.uncertainty.refined
+        fits.append(fit)
+    return fits
