@@ -7,14 +7,43 @@ import logging
 import time
 from typing import TYPE_CHECKING
 
-from stepedge.config import load_config
+from stepedge.capture.raw import load_raw
+from stepedge.config import Config, ConfigError, band_names, load_config
+from stepedge.formats.chart_sheet import check_patch_windows, load_chart_sheet
 from stepedge.formats.chart_table import write_chart_table
 from stepedge.render.chart import render_chart_table, table_g
 
 if TYPE_CHECKING:
     from stepedge.pipeline.stage import Rule
 
-__all__ = ["chart_table_stage"]
+__all__ = ["chart_table_stage", "check_chart_inputs"]
+
+
+def check_chart_inputs(config: Config) -> tuple[str, ...]:
+    """The chart's input files (its sheet, then its captures), every row checked before any job
+    (:func:`stepedge.formats.chart_sheet.load_chart_sheet`; a raw patch's window inside its developed
+    image); none without ``chart_sheet``.
+
+    Raises
+    ------
+    ConfigError
+        Naming the sheet, the row and the problem.
+    """
+    if config.chart_sheet_path is None:
+        return ()
+    if config.sample_input == "raw" and config.calibration_sheet_path is None:
+        raise ConfigError("chart_sheet: raw chart captures need a calibration_sheet (the edges' calibration)")
+    try:
+        sheet = load_chart_sheet(
+            config.chart_sheet_path,
+            materials=config.materials,
+            bands=band_names(config.bands),
+            sample_input=config.sample_input,
+        )
+        check_patch_windows(sheet, lambda p: load_raw(p, saturation="keep").image.shape[:2])
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    return (str(sheet.path), *(str(c) for c in sheet.captures))
 
 
 def chart_table_stage(rule: Rule) -> None:

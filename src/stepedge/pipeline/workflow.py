@@ -29,6 +29,7 @@ from stepedge.formats.reflector_response import read_reflector_response
 from stepedge.formats.sheets import load_calibration_sheet, load_profile_sheet, load_sample_sheet
 from stepedge.formats.store import store_problem
 from stepedge.io import import_closure, source_hash
+from stepedge.pipeline.chart import check_chart_inputs
 from stepedge.pipeline.preflight import (
     check_dictionary_setup,
     check_planning_table1,
@@ -155,6 +156,8 @@ class Plan:
     calibration_files: dict[str, str | list[str]]
     material_files: dict[str, tuple[str, ...]]
     warnings: tuple[str, ...] = ()
+    #: the colour chart's sheet and captures (none without ``chart_sheet``)
+    chart_files: tuple[str, ...] = ()
 
     @property
     def materials(self) -> tuple[str, ...]:
@@ -411,6 +414,7 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
         calibration_files=calibration_files,
         material_files=material_files,
         warnings=tuple(notes),
+        chart_files=check_chart_inputs(config),
     )
 
 
