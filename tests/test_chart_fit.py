@@ -86,3 +86,23 @@ def test_unknown_material_in_a_patch_is_refused(table):
     patches = [ChartPatch("P9", {"Cyan": 0.5, "Magenta": 0.5}, {"R": 0.1}, {"R": 0.01})]
     with pytest.raises(ValueError, match=r"chart patch P9: \['Magenta'\] have no medium in band R"):
         fit_band_from_chart(prepared, table, patches, "R", {"White": WHITE}, [channel], g=G, confidence=0.95)
+
+
+def test_a_patch_is_measured_in_its_window_with_the_calibration():
+    from stepedge.capture.chart import measure_patch
+    from stepedge.scale import ReflectanceScale
+
+    rng = np.random.default_rng(3)
+    scale = ReflectanceScale(pixel_pitch_um=50.0, gains=(0.8, 0.9, 0.7), offsets=(0.01, 0.02, 0.015))
+    truth = np.array([0.12, 0.4, 0.05])
+    image = np.full((60, 80, 3), 0.9)  # bright surround: a window off the patch would read it
+    image[20:40, 30:50] = np.array(scale.gains) * truth + np.array(scale.offsets)
+    image = image + 0.002 * rng.standard_normal(image.shape)
+    p = measure_patch(
+        image, patch="P1", fractions={"Cyan": 1.0}, x_px=40, y_px=30, size_px=16, scale=scale, bands=("R", "G", "B")
+    )
+    for c, band in enumerate("RGB"):
+        assert abs(p.reflectance[band] - truth[c]) < 4 * p.sd[band]
+        assert 0.5 * 0.002 / scale.gains[c] / 16 < p.sd[band] < 2 * 0.002 / scale.gains[c] / 16 * 1.5
+    with pytest.raises(ValueError, match="not inside"):
+        measure_patch(image, patch="P2", fractions={}, x_px=78, y_px=30, size_px=16, scale=scale, bands="RGB")

@@ -19,3 +19,37 @@ rule chart_table:
         version=code_version("stepedge.pipeline.chart"),
     script:
         "../../scripts/chart_table.py"
+
+
+# The channels the step edge left flat (status flat_mu), fitted with the chart's patches together with
+# their step edge (stepedge.fit.chart); the tables rule puts them in Table 1 (status from_chart).
+rule fit_chart:
+    input:
+        unpack(PLAN.chart_fit_inputs),
+        store="results/dictionary/dictionary.zarr",
+        calibration=PLAN.dictionary_calibration,
+        reflector=PLAN.dictionary_reflector,
+        table="results/dictionary/chart_table.json",
+        measurement="results/fit/measurement.json",
+        fits=expand("results/materials/{material}/fit.json", material=PLAN.materials),
+        profiles=expand(
+            "results/materials/{material}/profiles.csv", material=PLAN.materials
+        ),
+    output:
+        fit="results/fit/chart.json",
+    log:
+        "results/logs/fit_chart.log",
+    conda:
+        "../../envs/stepedge.yaml"
+    threads: 1
+    resources:
+        mem_mb=PLAN.fit_mem_mb,
+        runtime=30,
+    params:
+        config=PLAN.params(
+            "setup", "grid", "render", "fit", "materials", "sample_input", "chart_sheet"
+        ),
+        materials=PLAN.materials,
+        version=code_version("stepedge.pipeline.chart"),
+    script:
+        "../../scripts/fit_chart.py"

@@ -74,6 +74,7 @@ rule fit_material:
 rule tables:
     input:
         **PLAN.provenance_inputs,
+        **PLAN.chart_tables_input,
         measurement="results/fit/measurement.json",
         fits=expand("results/materials/{material}/fit.json", material=PLAN.materials),
         store="results/dictionary/dictionary.zarr",

@@ -31,9 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stepedge.capture.profiles import Profiles
+from stepedge.config import FitSettings
 from stepedge.fit.chi2 import (
     QUANTITIES,
     ChannelData,
+    channel_data,
     chi2_at,
     dictionary_spread,
     grid_chi2,
@@ -41,11 +44,12 @@ from stepedge.fit.chi2 import (
     theta_axes,
 )
 from stepedge.fit.intervals import Interval, chi2_threshold
+from stepedge.fit.measurement import measurement_sigma
 from stepedge.fit.results import ChannelFit
-from stepedge.fit.search import PreparedDictionary
+from stepedge.fit.search import PreparedDictionary, validate_measurement
 from stepedge.fit.slices import Uncertainty
 from stepedge.medium import Medium
-from stepedge.render.chart import ChartTable
+from stepedge.render.chart import ChartPatch, ChartTable
 
 __all__ = [
     "FROM_CHART",
@@ -55,23 +59,13 @@ __all__ = [
     "predict_patches",
     "chart_chi2",
     "fit_band_from_chart",
+    "fit_measurement_from_chart",
 ]
 
 #: The status of a channel whose value comes from the chart (with the step edge)
 FROM_CHART = "from_chart"
 #: Lattice points per grid step of the intervals' sub-grid
 _SUBSTEPS = 10
-
-
-@dataclass(frozen=True)
-class ChartPatch:
-    """One printed patch: its id, recipe (material -> volume fraction, summing to 1), and its measured
-    reflectance factor and standard deviation per band."""
-
-    patch_id: str
-    fractions: Mapping[str, float]
-    reflectance: Mapping[str, float]
-    sd: Mapping[str, float]
 
 
 @dataclass(frozen=True, eq=False)
@@ -319,3 +313,61 @@ def fit_band_from_chart(
         current[c.material] = fit.uncertainty.refined
         fits.append(fit)
     return fits
+
+
+def _record_index(prepared: PreparedDictionary, medium: Medium) -> int:
+    """The flattened (g, mu, alpha) index of the record nearest ``medium``."""
+    gi = int(np.argmin(np.abs(prepared.g - medium.g)))
+    mi = int(np.argmin(np.abs(np.log(prepared.mu_per_mm / medium.mu_per_mm))))
+    ai = int(np.argmin(np.abs(prepared.alpha - medium.alpha)))
+    return (gi * prepared.mu_per_mm.size + mi) * prepared.alpha.size + ai
+
+
+def fit_measurement_from_chart(
+    prepared: PreparedDictionary,
+    measurements: Sequence[Profiles],
+    fits: Sequence[ChannelFit],
+    table: ChartTable,
+    patches: Sequence[ChartPatch],
+    *,
+    gamma: float,
+    settings: FitSettings,
+) -> list[ChartFit]:
+    """Every ``flat_mu`` channel of ``fits`` (the step edge's constrained fits of every material) whose
+    material is in the chart, fitted with the chart band by band (:func:`fit_band_from_chart`), the other
+    materials of the band at their refined step-edge media, at the g of the flat channel's fit. The step
+    edge's statistic is built as the intervals' (:func:`stepedge.fit.chi2.channel_data` at the global
+    ``gamma``, the noise of :func:`stepedge.fit.measurement.measurement_sigma`)."""
+    in_chart = {m for p in patches for m in p.fractions}
+    by_material = {m.material: m for m in measurements}
+    out: list[ChartFit] = []
+    bands = list(dict.fromkeys(f.channel for f in fits))
+    for band in bands:
+        here = [f for f in fits if f.channel == band]
+        flat = [f for f in here if "flat_mu" in f.status and f.material in in_chart]
+        if not flat:
+            continue
+        known = {f.material: f.uncertainty.refined for f in here if f not in flat}
+        c = list(prepared.channel).index(band)
+        unresolved = []
+        for f in flat:
+            meas = by_material[f.material]
+            t_idx = validate_measurement(prepared, meas)
+            sigma = measurement_sigma(meas, prepared, settings.interval.min_sigma)
+            data = channel_data(
+                prepared, c, t_idx, meas.values[:, c], sigma[:, c], gamma, _record_index(prepared, f.medium)
+            )
+            unresolved.append(ChartChannel(material=f.material, data=data))
+        names = set(known) | {f.material for f in flat}
+        usable = [p for p in patches if set(p.fractions) <= names]
+        out += fit_band_from_chart(
+            prepared,
+            table,
+            usable,
+            band,
+            known,
+            unresolved,
+            g=flat[0].medium.g,
+            confidence=settings.interval.confidence,
+        )
+    return out

@@ -300,6 +300,8 @@ STATUS_TEXT = {
     "fit.interval.poor_fit_ratio): setup, calibration or sample differ from the virtual setup; "
     "the intervals are widened by the ratio's square root",
     "captures_disagree": "the captures of a sample disagree beyond their noise",
+    "from_chart": "the step edge alone left mu flat: the value and its intervals come from the colour chart's "
+    "patches fitted together with the step edge (chart_sheet; the paper's Sect. 6), at the step edge's g",
     "not_refined": "the consistent region was too large to refine (fit.interval.max_cells): grid-step intervals",
 }
 

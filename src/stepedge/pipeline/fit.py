@@ -28,6 +28,7 @@ from stepedge.fit.search import (
     quadratic_coefficients,
 )
 from stepedge.fit.similarity import distance_maps
+from stepedge.formats.chart_fit import read_chart_fit_json
 from stepedge.formats.media import write_mitsuba_json, write_mitsuba_spectral_xml, write_mitsuba_xml
 from stepedge.formats.pbrt_media import write_pbrt_media
 from stepedge.formats.profiles_csv import read_profiles_csv
@@ -62,7 +63,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: The tables rule's inputs that are not a measurement's input files (its provenance).
-_TABLES_OWN_INPUTS = ("measurement", "fits", "store")
+_TABLES_OWN_INPUTS = ("measurement", "fits", "store", "chart")
 
 
 def checked_dictionary(
@@ -205,7 +206,8 @@ def tables_stage(rule: Rule) -> None:
     run's whole config; constrained and free g), runner-up records, Mitsuba 3 and pbrt-v4 media; with
     ``media_spectral_xml``, which needs every band's ``wavelength_nm``, also the spectral Mitsuba media as XML.
 
-    ``rule``: input ``measurement``, ``fits`` (one per material), ``store``, and every other input is a
+    ``rule``: input ``measurement``, ``fits`` (one per material), ``store``, ``chart`` (optional: the chart
+    fit, whose channels replace the step edge's constrained ones), and every other input is a
     measurement's input file by role (:data:`stepedge.pipeline.workflow.PROVENANCE_ROLES`), in the
     provenance's order; output ``csv``, ``markdown``, ``json``, ``free``, ``runner_up``, ``media_json``,
     ``media_xml``, ``media_pbrt`` and optionally ``media_spectral_xml``; params ``config``,
@@ -235,7 +237,17 @@ def tables_stage(rule: Rule) -> None:
                 f"{path}: fitted at another global fit ({part.at}) than {rule.input['measurement']} "
                 f"({at}): refit the material"
             )
-    merged = measurement_result(glob, [f for r in parts for f in r.constrained], [f for r in parts for f in r.free])
+    constrained = [f for r in parts for f in r.constrained]
+    chart_json = rule.path("chart")
+    if chart_json is not None:  # the channels the step edge left flat, as the chart fitted them
+        chart = read_chart_fit_json(chart_json)
+        if chart.at != at:
+            raise ValueError(
+                f"{chart_json}: fitted at another global fit ({chart.at}) than {rule.input['measurement']}"
+            )
+        from_chart = {(f.material, f.channel): f for f in chart.constrained}
+        constrained = [from_chart.get((f.material, f.channel), f) for f in constrained]
+    merged = measurement_result(glob, constrained, [f for r in parts for f in r.free])
     unit = config.export.scene_unit_mm
     codes = config.material_codes
     with contextlib.ExitStack() as stack:

@@ -57,6 +57,7 @@ __all__ = [
     "STORE",
     "REFLECTOR_RESPONSE",
     "CHART_TABLE",
+    "CHART_FIT",
     "needs_reflector_response",
     "cached_reflector_response",
     "Plan",
@@ -121,6 +122,7 @@ FLAT_FIELD_NPZ = "results/calibration/flat_field.npz"
 STORE = "results/dictionary/dictionary.zarr"
 REFLECTOR_RESPONSE = "results/dictionary/reflector_response.json"
 CHART_TABLE = "results/dictionary/chart_table.json"
+CHART_FIT = "results/fit/chart.json"
 
 
 def needs_reflector_response(config: Config) -> bool:
@@ -289,6 +291,21 @@ class Plan:
         """The calibration rule's counterpart of :meth:`material_content`: its sheet's and raw files' bytes."""
         files = [p for v in self.calibration_files.values() for p in ([v] if isinstance(v, str) else v)]
         return content_sha256(files)
+
+    def chart_fit_inputs(self, wildcards: Any = None) -> dict[str, Any]:
+        """Input function of the chart fit: the chart's sheet and captures, and for raw captures the edges'
+        calibration and flat field (``chart_calibration``, ``flat_field``)."""
+        out: dict[str, Any] = {"chart_files": list(self.chart_files)}
+        if self.config.sample_input == "raw" and self.calibration_files:
+            out["chart_calibration"] = CALIBRATION_JSON
+            if "flat_field" in self.calibration_files:
+                out["flat_field"] = FLAT_FIELD_NPZ
+        return out
+
+    @property
+    def chart_tables_input(self) -> dict[str, str]:
+        """The tables rule's chart fit: ``chart`` when a chart is configured and there are materials."""
+        return {"chart": CHART_FIT} if self.chart_files and self.materials else {}
 
     def material_inputs(self, wildcards: Any) -> dict[str, Any]:
         """Input function of the per-material profile rule: its captures and the calibration."""

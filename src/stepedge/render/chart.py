@@ -49,6 +49,7 @@ __all__ = [
     "PATCH_MU_PER_MM",
     "PATCH_DEPTH_MFP",
     "ChartTable",
+    "ChartPatch",
     "patch_interfaces",
     "table_alphas",
     "table_g",
@@ -70,6 +71,17 @@ CHART_G_STEP = 0.1
 #: The extinction coefficient the scale-free patch is traced at, and the base's depth in mean free paths
 PATCH_MU_PER_MM = 100.0
 PATCH_DEPTH_MFP = 2000.0
+
+
+@dataclass(frozen=True)
+class ChartPatch:
+    """One printed patch: its id, recipe (material -> volume fraction, summing to 1), and its measured
+    reflectance factor and standard deviation per band."""
+
+    patch_id: str
+    fractions: Mapping[str, float]
+    reflectance: Mapping[str, float]
+    sd: Mapping[str, float]
 
 
 def patch_interfaces(setup: Setup, thickness_mm: float) -> tuple[Interface, ...]:
