@@ -171,3 +171,28 @@ def test_plan_recommends_a_thickness_that_makes_cyan_r_and_yellow_b_fit_unflagge
         f = fits[key]
         assert "flat_mu" not in f.status and "flat_coalbedo" not in f.status, (key, f.status, f.uncertainty.intervals)
         assert f.medium.mu_per_mm == pytest.approx(mu, rel=0.15), (key, f.medium)
+
+
+def test_a_channel_no_candidate_thickness_resolves_is_sent_to_the_chart():
+    """With only the paper's 0.5 and 1 mm samples to make (0.1 mm could not be polished, Sect. 6), the
+    plan leaves Cyan R flat and says the colour chart is the way; a point one set resolves names it."""
+    from stepedge.pipeline.planning import make_plan
+
+    cyan = _truth("Cyan", "R")
+    ranges = [{"channel": "R", "name": "Cyan R", "mu_per_mm": [cyan[0]] * 2, "alpha": [cyan[1]] * 2}]
+    planning = {
+        "ranges": ranges,
+        "thicknesses_mm": [0.5, 1.0],
+        "noise": {"sd_reflectance": NOISE_SD},
+        "paths_per_set": PATHS,
+        "passes": PASSES,
+        "robustness": False,
+    }
+    plan = make_plan(_data(planning))
+    (point,) = [p for p in plan.points if p["target"] == "Cyan R"]
+    assert not point["discriminable"]
+    assert point["way"].startswith("colour chart (chart_sheet)")
+    planning["thicknesses_mm"] = [0.1, 0.5, 1.0]
+    plan = make_plan(_data(planning))
+    (point,) = [p for p in plan.points if p["target"] == "Cyan R"]
+    assert point["discriminable"] and point["way"] == ""

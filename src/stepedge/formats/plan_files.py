@@ -7,7 +7,8 @@ criterion's ``noise_factor``, ``mu_factor``, ``coalbedo_factor``, ``axes``), ``r
 set evaluated: ``thicknesses_mm, n_points, n_discriminable, all_discriminable, worst_ratio,
 per_target``: label -> ``[discriminable, points]``), ``recommended`` (one of them), ``contributions``
 (per recommended thickness: ``thickness_mm, adds_points``, and the sets ``without`` it and ``alone``),
-``points`` (the expected points at the recommended set: ``target, channel, mu_per_mm, alpha, ratio``
+``points`` (the expected points at the recommended set: ``target, channel, mu_per_mm, alpha, way``
+(for a point it leaves flat: the smallest set of candidates that resolves it, or the colour chart), ``ratio``
 per axis in noise distances, ``discriminable``), ``calibrations`` (``parameter, label, unit, delta,
 median_distance_at_delta, required_accuracy_worst``, most effect first; empty without the robustness
 study) with ``calibration_note``, and the figure's axes and maps (``mu_axis``, ``alpha_axis``, ``maps``
@@ -154,8 +155,8 @@ def plan_markdown(doc: Mapping[str, Any]) -> str:
         "Ratios: the nearest probed neighbour's separation over the noise distance (Sect. 6, "
         "`stepedge.fit.flatness`); below the noise factor the fit flags the channel.",
         "",
-        "| target | channel | mu (1/mm) | alpha | ratio along mu | ratio along 1 - alpha | discriminable |",
-        "|---|---|---|---|---|---|---|",
+        "| target | channel | mu (1/mm) | alpha | ratio along mu | ratio along 1 - alpha | discriminable | the way |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for p in doc["points"]:
         r = p["ratio"]
@@ -163,7 +164,7 @@ def plan_markdown(doc: Mapping[str, Any]) -> str:
             f"| {p['target']} | {p['channel']} | {p['mu_per_mm']:.4g} | {p['alpha']:.6g} | "
             f"{_ratio(r.get('mu')) if 'mu' in r else '-'} | "
             f"{_ratio(r.get('coalbedo')) if 'coalbedo' in r else '-'} | "
-            f"{'yes' if p['discriminable'] else '**no**'} |"
+            f"{'yes' if p['discriminable'] else '**no**'} | {p.get('way') or '-'} |"
         )
     lines += ["", "## Calibrations that matter most", ""]
     if doc["calibrations"]:

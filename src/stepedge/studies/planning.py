@@ -59,6 +59,7 @@ __all__ = [
     "point_terms",
     "axis_ratios",
     "is_discriminable",
+    "point_way",
     "thickness_indices",
     "plan_samples",
     "calibration_priorities",
@@ -391,6 +392,18 @@ def _outcome(
     )
 
 
+def point_way(p: PointTerms, sets: Sequence[SetOutcome], t_of: Mapping[float, int], flat: FlatnessSettings) -> str:
+    """What makes a point the recommended set leaves flat discriminable: the smallest evaluated set of
+    candidate thicknesses that does (fewest samples, then thinnest), or, where none does (too absorbing
+    for every thickness that can be made: the paper's Cyan R, Magenta G, Yellow B), the colour chart
+    (``chart_sheet``; :mod:`stepedge.fit.chart`)."""
+    ways = [s.thicknesses_mm for s in sets if is_discriminable(p, [t_of[t] for t in s.thicknesses_mm], flat)]
+    if ways:
+        best = min(ways, key=lambda ts: (len(ts), sum(ts)))
+        return "samples at " + ", ".join(f"{t:g}" for t in best) + " mm"
+    return "colour chart (chart_sheet): no set of the candidate thicknesses resolves it"
+
+
 def plan_samples(
     prepared: PreparedDictionary,
     targets: Sequence[PlanTarget],
@@ -449,6 +462,7 @@ def plan_samples(
     point_rows = []
     for p in points:
         ratios = axis_ratios(p, best_idx)
+        discriminable = _judged(ratios, flat) >= flat.noise_factor
         point_rows.append(
             {
                 "target": p.target,
@@ -456,7 +470,8 @@ def plan_samples(
                 "mu_per_mm": p.mu_per_mm,
                 "alpha": p.alpha,
                 "ratio": ratios,
-                "discriminable": _judged(ratios, flat) >= flat.noise_factor,
+                "discriminable": discriminable,
+                "way": "" if discriminable else point_way(p, sets, t_of, flat),
             }
         )
     # the figure's maps: every record at g, on the worst of the targets' channels
