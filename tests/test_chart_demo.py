@@ -41,7 +41,8 @@ def test_the_demo_chart_passes_the_plan(monkeypatch):
     plan = make_plan(_demo_data())
     assert plan.chart_files[0].endswith("config/chart.tsv")
     assert plan.chart_files[1].endswith("resources/demo/chart/chart.dng")
-    assert plan.chart_tables_input == {"chart": "results/fit/chart.json"}
+    assert plan.chart_tables_input == {"chart_fit": "results/fit/chart.json"}
+    assert plan.provenance_inputs["chart"] == list(plan.chart_files)
 
 
 def test_the_demo_chart_reads_its_truth_through_the_calibration(monkeypatch):

@@ -63,7 +63,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: The tables rule's inputs that are not a measurement's input files (its provenance).
-_TABLES_OWN_INPUTS = ("measurement", "fits", "store", "chart")
+_TABLES_OWN_INPUTS = ("measurement", "fits", "store", "chart_fit")
 
 
 def checked_dictionary(
@@ -206,8 +206,8 @@ def tables_stage(rule: Rule) -> None:
     run's whole config; constrained and free g), runner-up records, Mitsuba 3 and pbrt-v4 media; with
     ``media_spectral_xml``, which needs every band's ``wavelength_nm``, also the spectral Mitsuba media as XML.
 
-    ``rule``: input ``measurement``, ``fits`` (one per material), ``store``, ``chart`` (optional: the chart
-    fit, whose channels replace the step edge's constrained ones), and every other input is a
+    ``rule``: input ``measurement``, ``fits`` (one per material), ``store``, ``chart_fit`` (optional: the
+    chart fit, whose channels replace the step edge's constrained ones), and every other input is a
     measurement's input file by role (:data:`stepedge.pipeline.workflow.PROVENANCE_ROLES`), in the
     provenance's order; output ``csv``, ``markdown``, ``json``, ``free``, ``runner_up``, ``media_json``,
     ``media_xml``, ``media_pbrt`` and optionally ``media_spectral_xml``; params ``config``,
@@ -238,7 +238,7 @@ def tables_stage(rule: Rule) -> None:
                 f"({at}): refit the material"
             )
     constrained = [f for r in parts for f in r.constrained]
-    chart_json = rule.path("chart")
+    chart_json = rule.path("chart_fit")
     if chart_json is not None:  # the channels the step edge left flat, as the chart fitted them
         chart = read_chart_fit_json(chart_json)
         if chart.at != at:

@@ -115,6 +115,7 @@ PROVENANCE_ROLES = (
     "colour_checker",
     "flat_field",
     "reflector",
+    "chart",
 )
 
 CALIBRATION_JSON = "results/calibration/calibration.json"
@@ -242,6 +243,8 @@ class Plan:
             out[role] = [p for m in self.materials for p in self.material_files[m][1:]]
         if self.calibration_files and uses_calibration(self.config):
             out.update({("calibration_sheet" if k == "sheet" else k): v for k, v in self.calibration_files.items()})
+        if self.chart_files and self.material_files:
+            out["chart"] = list(self.chart_files)
         return out
 
     @property
@@ -304,8 +307,8 @@ class Plan:
 
     @property
     def chart_tables_input(self) -> dict[str, str]:
-        """The tables rule's chart fit: ``chart`` when a chart is configured and there are materials."""
-        return {"chart": CHART_FIT} if self.chart_files and self.materials else {}
+        """The tables rule's chart fit: ``chart_fit`` when a chart is configured and there are materials."""
+        return {"chart_fit": CHART_FIT} if self.chart_files and self.materials else {}
 
     def material_inputs(self, wildcards: Any) -> dict[str, Any]:
         """Input function of the per-material profile rule: its captures and the calibration."""
