@@ -106,3 +106,26 @@ def test_a_patch_is_measured_in_its_window_with_the_calibration():
         assert 0.5 * 0.002 / scale.gains[c] / 16 < p.sd[band] < 2 * 0.002 / scale.gains[c] / 16 * 1.5
     with pytest.raises(ValueError, match="not inside"):
         measure_patch(image, patch="P2", fractions={}, x_px=78, y_px=30, size_px=16, scale=scale, bands="RGB")
+
+
+def test_the_known_media_uncertainty_is_marginalised(table):
+    """Patches of a white 15 % denser in mu than the step edge's value: with that uncertainty as the
+    known medium's sd, the statistic at the truth is about what the noise gives; without, far above."""
+    from stepedge.fit.chart import known_jacobian
+
+    rng = np.random.default_rng(11)
+    dense = Medium(mu_per_mm=WHITE.mu_per_mm * 1.15, alpha=WHITE.alpha, g=G)
+    patches = []
+    for i, f in enumerate(FRACTIONS[1:]):
+        fr = {"Cyan": f, "White": 1.0 - f} if f < 1 else {"Cyan": 1.0}
+        (v,), _ = predict_patches(
+            table, [ChartPatch(f"P{i}", fr, {"R": 0.0}, {"R": PATCH_SD})], {"Cyan": TRUTH, "White": dense}
+        )
+        patches.append(ChartPatch(f"P{i}", fr, {"R": float(v[0] + PATCH_SD * rng.standard_normal())}, {"R": PATCH_SD}))
+    media = {"Cyan": TRUTH, "White": WHITE}
+    plain = float(chart_chi2(table, patches, "R", media)[0])
+    jac = known_jacobian(table, patches, {"White": WHITE}, {"White": (np.log(1.15), 0.05)}, {"Cyan": TRUTH})
+    marginal = float(chart_chi2(table, patches, "R", media, jac)[0])
+    print(f"chi2 at the truth: {plain:.1f} without the known medium's uncertainty, {marginal:.1f} with it")
+    assert plain > 5 * len(patches)
+    assert marginal < 4 * len(patches)  # 5 values: the 99.9 % point of chi-square

@@ -447,3 +447,38 @@ def test_report_in_a_browser_shows_every_figure_and_table1(demo_report, demo_run
         shown_mu = [float(c) for c in cells[1 : 1 + len(mu)]]
         assert shown_mu == pytest.approx(list(mu.values()), rel=1e-5), (material, mu, line)
     assert not errors, f"the report's page logged errors: {errors}"
+
+
+@pytest.mark.slow
+def test_the_chart_resolves_the_channels_the_step_edge_leaves_flat(demo_run, tmp_path):
+    """The demo with its colour chart (config/chart.tsv, Sect. 6): the channels its step edge leaves
+    flat_mu (Cyan R, Yellow B) come from the chart, status from_chart, and their intervals hold the
+    truth; the other channels are the step edge's, as without the chart."""
+    work = copy_run(demo_run, tmp_path / "demo")
+    res = subprocess.run(
+        [SNAKEMAKE, "--cores", "2", "results/table1.csv", "--config", "chart_sheet=config/chart.tsv"],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    assert res.returncode == 0, res.stdout[-5000:] + res.stderr[-5000:]
+    truth = {
+        m["name"]: m
+        for m in json.loads((work / "resources" / "demo" / "truth_parameters.json").read_text())["materials"]
+    }
+    with open(work / "results" / "table1.csv") as fh:
+        ours = {(r["material"], r["channel"]): r for r in csv.DictReader(fh)}
+    with open(demo_run / "results" / "table1.csv") as fh:
+        before = {(r["material"], r["channel"]): r for r in csv.DictReader(fh)}
+    chart = [k for k, r in before.items() if "flat_mu" in r["status"]]
+    assert {("Cyan", "R"), ("Yellow", "B")} <= set(chart), chart
+    for key, row in ours.items():
+        if key not in chart:
+            assert row == before[key], key  # the step edge's own channels are untouched
+            continue
+        assert row["status"].split(";")[0] == "from_chart", (key, row["status"])
+        m, c = truth[key[0]], "RGB".index(key[1])
+        for q, v in (("mu_per_mm", m["mu_per_mm"][c]), ("alpha", m["alpha"][c])):
+            assert float(row[f"{q}_lo"]) <= v <= float(row[f"{q}_hi"]), (key, q, v, row[f"{q}_lo"], row[f"{q}_hi"])
+    assert "`from_chart`" in (work / "results" / "table1.md").read_text()

@@ -60,6 +60,8 @@ __all__ = [
     "chart_chi2",
     "fit_band_from_chart",
     "fit_measurement_from_chart",
+    "known_jacobian",
+    "interval_sd",
 ]
 
 #: The status of a channel whose value comes from the chart (with the step edge)
@@ -125,13 +127,62 @@ def chart_chi2(
     patches: Sequence[ChartPatch],
     band: str,
     media: Mapping[str, Sequence[Medium]] | Mapping[str, Medium],
+    known_jacobian: np.ndarray | None = None,
+    scale: float = 1.0,
 ) -> np.ndarray:
-    """The chart's statistic in ``band`` for ``n`` candidate media (n,): the squared residuals of the patches
-    over their measured variance plus the table's Monte Carlo variance."""
+    """The chart's statistic in ``band`` for ``n`` candidate media (n,): ``r^T V^-1 r`` of the patches'
+    residuals, with ``V = scale * (D + J J^T)``: ``D`` their measured variance plus the table's Monte Carlo
+    variance, ``J`` (patches, k) the change of every prediction under each known material's parameter moved
+    by its standard deviation (:func:`known_jacobian`; common to all patches, so it is a covariance, not
+    a per-patch variance) and ``scale`` the chart's Birge ratio. Evaluated by Woodbury's identity."""
     pred, se = predict_patches(table, patches, media)
     m = np.array([[p.reflectance[band]] for p in patches])
-    sd = np.array([[p.sd[band]] for p in patches])
-    return (((pred - m) ** 2) / (sd**2 + se**2)).sum(axis=0)
+    d = np.array([[p.sd[band] ** 2] for p in patches]) + se**2  # (patches, n)
+    r = pred - m
+    chi = (r * r / d).sum(axis=0)
+    if known_jacobian is not None and known_jacobian.size:
+        jac = np.asarray(known_jacobian, float)  # (patches, k)
+        y = jac.T @ (r / d)  # (k, n)
+        gram = np.einsum("pk,pn,pl->nkl", jac, 1.0 / d, jac) + np.eye(jac.shape[1])[None]
+        sol = np.linalg.solve(gram, y.T[..., None])[..., 0]  # (n, k)
+        chi = chi - (y.T * sol).sum(axis=1)
+    return chi / scale
+
+
+def known_jacobian(
+    table: ChartTable,
+    patches: Sequence[ChartPatch],
+    known: Mapping[str, Medium],
+    known_sd: Mapping[str, tuple[float, float]],
+    fixed: Mapping[str, Medium],
+) -> np.ndarray:
+    """The change (patches, k) of every patch's prediction under each known material's parameters moved by
+    their standard deviation in log mu and in logit alpha (``known_sd``, from the step edge's intervals),
+    one at a time (the unresolved materials at ``fixed``): the linearised effect of the known media's own
+    uncertainty, which the chart's statistic marginalises (:func:`chart_chi2`)."""
+    base_media = {**fixed, **known}
+    base, _ = predict_patches(table, patches, base_media)
+    cols = []
+    for name, (sd_lmu, sd_lal) in known_sd.items():
+        if name not in known:
+            continue
+        k = known[name]
+        lmu, lal = np.log(k.mu_per_mm), np.log(max(k.alpha, 1e-12) / max(1.0 - k.alpha, 1e-12))
+        for d in ((sd_lmu, 0.0), (0.0, sd_lal)):
+            moved = dict(base_media)
+            moved[name] = _medium(k.g, lmu + d[0], lal + d[1])
+            pred, _ = predict_patches(table, patches, moved)
+            cols.append((pred - base)[:, 0])
+    return np.column_stack(cols) if cols else np.zeros((len(patches), 0))
+
+
+def interval_sd(lo: float, hi: float, confidence: float, *, logit: bool) -> float:
+    """The standard deviation, in log (or logit) units, of a quantity whose interval at ``confidence`` is
+    [lo, hi] (two-sided normal)."""
+    from scipy import stats
+
+    f = (lambda v: np.log(max(v, 1e-12) / max(1.0 - v, 1e-12))) if logit else (lambda v: np.log(max(v, 1e-300)))
+    return float(abs(f(hi) - f(lo)) / (2.0 * stats.norm.ppf(0.5 + confidence / 2.0)))
 
 
 def _medium(g: float, log_mu: float, logit_alpha: float) -> Medium:
@@ -150,6 +201,8 @@ class _Band:
     g: float
     records: np.ndarray
     candidates: list[Medium]
+    jacobian: np.ndarray | None = None
+    scale: float = 1.0
 
     def total(self, data: ChannelData, material: str, others: Mapping[str, Medium], theta: np.ndarray) -> np.ndarray:
         """The total statistic of ``material``'s channel at points ``theta`` (n, 2) in (log mu, logit alpha)."""
@@ -157,12 +210,12 @@ class _Band:
         edge = chi2_at(self.prepared, data, np.column_stack([np.full(th.shape[0], self.g), th]))
         media: dict[str, Sequence[Medium] | Medium] = dict(others)
         media[material] = [_medium(self.g, a, b) for a, b in th]
-        return edge + chart_chi2(self.table, self.used, self.band, media)
+        return edge + chart_chi2(self.table, self.used, self.band, media, self.jacobian, self.scale)
 
     def records_total(self, edge: np.ndarray, material: str, others: Mapping[str, Medium]) -> np.ndarray:
         media: dict[str, Sequence[Medium] | Medium] = dict(others)
         media[material] = self.candidates
-        return edge + chart_chi2(self.table, self.used, self.band, media)
+        return edge + chart_chi2(self.table, self.used, self.band, media, self.jacobian, self.scale)
 
 
 def _search(b: _Band, known: Mapping[str, Medium], unresolved: Sequence[ChartChannel], rounds: int) -> dict[str, int]:
@@ -269,12 +322,16 @@ def fit_band_from_chart(
     *,
     g: float,
     confidence: float,
+    known_sd: Mapping[str, tuple[float, float]] | None = None,
     rounds: int = 4,
 ) -> list[ChartFit]:
     """The unresolved channels of ``band`` fitted with the chart (module docstring): the materials of
     ``known`` keep their media (the step edge's refined ones), the ``unresolved`` are searched at the step
-    edge's ``g``. Returns their fits (:class:`ChartFit`), status ``from_chart``, with the intervals of the
-    total statistic.
+    edge's ``g``. ``known_sd`` (material -> sd of log mu and of logit alpha) is the known media's own
+    uncertainty, marginalised in the chart's statistic (:func:`known_jacobian`); where the chart's part of
+    the statistic at the best records exceeds its number of patches, the patches' variances are widened by
+    that ratio (the chart's Birge ratio) and the search repeated. Returns their fits (:class:`ChartFit`),
+    status ``from_chart``, with the intervals of the total statistic.
 
     Raises
     ------
@@ -304,6 +361,15 @@ def fit_band_from_chart(
         candidates=[Medium(mu_per_mm=float(m), alpha=float(a), g=g0) for m, a in zip(mu_r, al_r, strict=True)],
     )
     choice = _search(b, known, unresolved, rounds)
+    if known_sd:
+        fixed = {m: b.candidates[i] for m, i in choice.items()}
+        b = dataclasses.replace(b, jacobian=known_jacobian(table, used, known, known_sd, fixed))
+        choice = _search(b, known, unresolved, rounds)
+    media: dict[str, Sequence[Medium] | Medium] = {**known, **{m: b.candidates[i] for m, i in choice.items()}}
+    ratio = float(chart_chi2(table, used, band, media, b.jacobian)[0]) / len(used)
+    if ratio > 1.0:
+        b = dataclasses.replace(b, scale=ratio)
+        choice = _search(b, known, unresolved, rounds)
     current = {m: b.candidates[i] for m, i in choice.items()}
     fits = []
     for c in unresolved:
@@ -348,6 +414,20 @@ def fit_measurement_from_chart(
         if not flat:
             continue
         known = {f.material: f.uncertainty.refined for f in here if f not in flat}
+        conf = settings.interval.confidence
+        known_sd = {
+            f.material: (
+                interval_sd(
+                    f.uncertainty.intervals["mu_per_mm"].lo,
+                    f.uncertainty.intervals["mu_per_mm"].hi,
+                    conf,
+                    logit=False,
+                ),
+                interval_sd(f.uncertainty.intervals["alpha"].lo, f.uncertainty.intervals["alpha"].hi, conf, logit=True),
+            )
+            for f in here
+            if f not in flat and f.uncertainty.intervals
+        }
         c = list(prepared.channel).index(band)
         unresolved = []
         for f in flat:
@@ -369,5 +449,6 @@ def fit_measurement_from_chart(
             unresolved,
             g=flat[0].medium.g,
             confidence=settings.interval.confidence,
+            known_sd=known_sd,
         )
     return out
