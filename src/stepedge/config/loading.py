@@ -177,8 +177,12 @@ def load_config(data: Mapping[str, Any] | None, base_dir: str | Path = ".", *, s
         raise ConfigError(problems_message("invalid configuration", [error_key(e) for e in errors]))
     _check_cross_keys(raw)
     paths: dict[str, str | None] = {}
+    if raw.get("chart_sheet") is None:
+        # no chart: the validated configuration (and its digest in every result's provenance) is what it
+        # was before the chart existed
+        raw.pop("chart_sheet", None)
     for key in ("samples", "calibration_sheet", "chart_sheet"):
-        value = raw[key]
+        value = raw.get(key)
         if value is not None:
             p = Path(value)
             if not p.is_absolute():

@@ -191,7 +191,7 @@ class Plan:
                 top, sub = key.split(".", 1)
                 out.setdefault(top, {})[sub] = raw[top][sub]
             else:
-                out[key] = raw[key]
+                out[key] = raw.get(key)  # chart_sheet is absent without a chart
         return out
 
     @property
