@@ -47,7 +47,13 @@ rule fit_chart:
         runtime=30,
     params:
         config=PLAN.params(
-            "setup", "grid", "render", "fit", "materials", "sample_input", "chart_sheet"
+            "setup",
+            "grid",
+            "render",
+            "fit",
+            "materials",
+            "sample_input",
+            "chart_sheet",
         ),
         materials=PLAN.materials,
         version=code_version("stepedge.pipeline.chart"),
