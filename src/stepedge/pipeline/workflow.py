@@ -29,6 +29,7 @@ from stepedge.formats.reflector_response import read_reflector_response
 from stepedge.formats.sheets import load_calibration_sheet, load_profile_sheet, load_sample_sheet
 from stepedge.formats.store import store_problem
 from stepedge.io import import_closure, source_hash
+from stepedge.pipeline.chart import check_chart_inputs
 from stepedge.pipeline.preflight import (
     check_dictionary_setup,
     check_planning_table1,
@@ -55,6 +56,8 @@ __all__ = [
     "FLAT_FIELD_NPZ",
     "STORE",
     "REFLECTOR_RESPONSE",
+    "CHART_TABLE",
+    "CHART_FIT",
     "needs_reflector_response",
     "cached_reflector_response",
     "Plan",
@@ -112,12 +115,15 @@ PROVENANCE_ROLES = (
     "colour_checker",
     "flat_field",
     "reflector",
+    "chart",
 )
 
 CALIBRATION_JSON = "results/calibration/calibration.json"
 FLAT_FIELD_NPZ = "results/calibration/flat_field.npz"
 STORE = "results/dictionary/dictionary.zarr"
 REFLECTOR_RESPONSE = "results/dictionary/reflector_response.json"
+CHART_TABLE = "results/dictionary/chart_table.json"
+CHART_FIT = "results/fit/chart.json"
 
 
 def needs_reflector_response(config: Config) -> bool:
@@ -153,6 +159,8 @@ class Plan:
     calibration_files: dict[str, str | list[str]]
     material_files: dict[str, tuple[str, ...]]
     warnings: tuple[str, ...] = ()
+    #: the colour chart's sheet and captures (none without ``chart_sheet``)
+    chart_files: tuple[str, ...] = ()
 
     @property
     def materials(self) -> tuple[str, ...]:
@@ -183,7 +191,7 @@ class Plan:
                 top, sub = key.split(".", 1)
                 out.setdefault(top, {})[sub] = raw[top][sub]
             else:
-                out[key] = raw[key]
+                out[key] = raw.get(key)  # chart_sheet is absent without a chart
         return out
 
     @property
@@ -204,6 +212,8 @@ class Plan:
         ]
         if self.calibration_files:
             targets += ["results/calibration/calibration.json"]
+        if self.config.chart_sheet_path is not None:
+            targets += [CHART_TABLE]
         if self.materials:
             targets += ["results/table1.csv"]
             targets += [
@@ -233,6 +243,8 @@ class Plan:
             out[role] = [p for m in self.materials for p in self.material_files[m][1:]]
         if self.calibration_files and uses_calibration(self.config):
             out.update({("calibration_sheet" if k == "sheet" else k): v for k, v in self.calibration_files.items()})
+        if self.chart_files and self.material_files:
+            out["chart"] = list(self.chart_files)
         return out
 
     @property
@@ -289,6 +301,21 @@ class Plan:
         """The calibration rule's counterpart of :meth:`material_content`: its sheet's and raw files' bytes."""
         files = [p for v in self.calibration_files.values() for p in ([v] if isinstance(v, str) else v)]
         return content_sha256(files)
+
+    def chart_fit_inputs(self, wildcards: Any = None) -> dict[str, Any]:
+        """Input function of the chart fit: the chart's sheet and captures, and for raw captures the edges'
+        calibration and flat field (``chart_calibration``, ``flat_field``)."""
+        out: dict[str, Any] = {"chart_files": list(self.chart_files)}
+        if self.config.sample_input == "raw" and self.calibration_files:
+            out["chart_calibration"] = CALIBRATION_JSON
+            if "flat_field" in self.calibration_files:
+                out["flat_field"] = FLAT_FIELD_NPZ
+        return out
+
+    @property
+    def chart_tables_input(self) -> dict[str, str]:
+        """The tables rule's chart fit: ``chart_fit`` when a chart is configured and there are materials."""
+        return {"chart_fit": CHART_FIT} if self.chart_files and self.materials else {}
 
     def material_inputs(self, wildcards: Any) -> dict[str, Any]:
         """Input function of the per-material profile rule: its captures and the calibration."""
@@ -419,6 +446,7 @@ def make_plan(data: Mapping[str, Any]) -> Plan:
         calibration_files=calibration_files,
         material_files=material_files,
         warnings=tuple(notes),
+        chart_files=check_chart_inputs(config),
     )
 
 
