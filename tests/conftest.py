@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import copy
+import inspect
+import json
+import os
 import shutil
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +56,112 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     )
     if stale:
         raise pytest.UsageError(f"tests/conftest.py: SLOW_TESTS names tests that do not exist: {stale}")
+    if config.getoption("loadgroup", False) and hasattr(config, "workerinput"):  # a worker of --dist loadgroup
+        items[:] = _schedule_groups(items, Path(config.workerinput[GROUPS_FILE]))
+
+
+TESTS = Path(__file__).resolve().parent
+
+
+def _shared_fixtures(item: pytest.Item) -> set[str]:
+    """The fixtures of ``tests/`` that ``item`` uses, directly or through another fixture, and that
+    outlive one test: ``file::name`` for a module-scoped one (made once per file), ``name`` for a
+    session-scoped one."""
+    info = getattr(item, "_fixtureinfo", None)
+    shared = set()
+    for name, defs in info.name2fixturedefs.items() if info else ():
+        fixturedef = defs[-1]
+        if fixturedef.scope == "function" or not callable(fixturedef.func):
+            continue
+        try:
+            source = Path(inspect.getfile(fixturedef.func)).resolve()
+        except TypeError:
+            continue
+        if TESTS in source.parents:
+            shared.add(name if fixturedef.scope == "session" else f"{item.path.name}::{name}")
+    return shared
+
+
+def shared_fixture_groups(items: list[pytest.Item]) -> dict[pytest.Item, str]:
+    """The group of each test that shares a fixture with another: tests linked by a shared fixture
+    (:func:`_shared_fixtures`: a workflow run, a rendered dictionary, the Slurm cluster), directly or
+    through a third test, form one group, so with ``--dist loadgroup`` one worker runs them all and builds
+    each fixture once. A test sharing none is left to go wherever a worker is free."""
+    parent: dict[str, str] = {}
+
+    def root(key: str) -> str:
+        while parent.setdefault(key, key) != key:
+            key = parent[key]
+        return key
+
+    uses = {item: sorted(_shared_fixtures(item)) for item in items}
+    for keys in uses.values():
+        for key in keys:
+            parent[root(key)] = root(keys[0])
+    members: dict[str, set[str]] = {}
+    for key in parent:
+        members.setdefault(root(key), set()).add(key)
+    return {item: "+".join(sorted(members[root(keys[0])])).replace("::", ":") for item, keys in uses.items() if keys}
+
+
+#: The key of the xdist worker input naming the file in which the workers leave the groups.
+GROUPS_FILE = "stepedge_groups_file"
+
+
+def _schedule_groups(items: list[pytest.Item], path: Path) -> list[pytest.Item]:
+    """``items`` in the order the controller hands them out, each group together (the groups of most
+    ``slow`` tests first, then the larger ones; the longest work first keeps the workers' ends close),
+    with the groups written to ``path`` for the controller's scheduler."""
+    groups = shared_fixture_groups(items)
+    units: dict[str, list[pytest.Item]] = {}
+    for item in items:
+        units.setdefault(groups.get(item, item.nodeid), []).append(item)
+    order = sorted(
+        units.values(), key=lambda unit: (-sum(i.get_closest_marker("slow") is not None for i in unit), -len(unit))
+    )
+    tmp = path.with_name(f"{path.name}.{os.getpid()}")
+    tmp.write_text(json.dumps({item.nodeid: group for item, group in groups.items()}))
+    os.replace(tmp, path)  # every worker writes the same groups
+    return [item for unit in order for item in unit]
+
+
+_groups_dir: list[str] = []
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node) -> None:
+    """pytest-xdist, on the controller: tell each worker where to leave the groups."""
+    if not _groups_dir:
+        _groups_dir.append(tempfile.mkdtemp(prefix="stepedge-xdist-"))
+    node.workerinput[GROUPS_FILE] = str(Path(_groups_dir[0]) / "groups.json")
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    while _groups_dir:
+        shutil.rmtree(_groups_dir.pop(), ignore_errors=True)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config: pytest.Config, log):
+    """pytest-xdist's ``--dist loadgroup``, with the groups of :func:`shared_fixture_groups`: a group goes
+    to one worker as one unit, every other test on its own, in the order the workers collected them
+    (:func:`_schedule_groups`). (pytest-xdist 3.8 marks a group in the test's node id, which pytest 9
+    no longer lets a plugin change, so its own ``xdist_group`` marks would not group anything.)"""
+    if config.getoption("dist") != "loadgroup":
+        return None
+    from xdist.scheduler import LoadScopeScheduling
+
+    class SharedFixtureScheduling(LoadScopeScheduling):
+        groups: dict[str, str] | None = None
+
+        def _split_scope(self, nodeid: str) -> str:
+            if self.groups is None:
+                path = Path(_groups_dir[0]) / "groups.json" if _groups_dir else None
+                self.groups = json.loads(path.read_text()) if path and path.is_file() else {}
+            return self.groups.get(nodeid, nodeid)
+
+    config.option.loadscopereorder = False  # keep the workers' order
+    return SharedFixtureScheduling(config, log)
 
 
 def render_shard_file(cfg: Config, index: int, path: Path) -> Path:
