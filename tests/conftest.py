@@ -255,3 +255,23 @@ def profile_workflow(
     base.update({"samples": PROFILE_SHEET, "sample_input": "profiles", "materials": list(PROFILE_MATERIALS)})
     (work / config).write_text(yaml.safe_dump(merged(base, data or {})))
     return work
+
+
+@pytest.fixture(scope="session")
+def complete_profile_run(tmp_path_factory) -> Path:
+    """:func:`profile_workflow` run once to Table 1 (``--cores 2``), shared by every file whose tests
+    start from a complete run: each works on a copy of it (``shutil.copytree(..., symlinks=True)``)."""
+    import subprocess
+    import sys
+
+    work = profile_workflow(tmp_path_factory.mktemp("complete") / "w")
+    snakemake = Path(sys.executable).parent / "snakemake"
+    res = subprocess.run(
+        [str(snakemake), "results/table1.csv", "--cores", "2", "--configfile", "run.yaml"],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
+    return work

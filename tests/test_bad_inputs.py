@@ -439,12 +439,9 @@ RESULTS = [
 
 
 @pytest.fixture(scope="module")
-def complete(tmp_path_factory) -> tuple[Path, dict[str, bytes]]:
-    """The tiny profile workflow run to Table 1 once, and the bytes of its store."""
-    work = profile_workflow(tmp_path_factory.mktemp("complete") / "w")
-    res = _run(work, TARGET, "--cores", "2", "--configfile", CONFIG)
-    assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
-    return work, _store_bytes(work)
+def complete(complete_profile_run) -> tuple[Path, dict[str, bytes]]:
+    """The tiny profile workflow run to Table 1 once (tests/conftest.py), and the bytes of its store."""
+    return complete_profile_run, _store_bytes(complete_profile_run)
 
 
 def _store_bytes(work: Path) -> dict[str, bytes]:

@@ -5,8 +5,9 @@ another configuration's results, a dictionary from another setup, a deleted stor
 check-config`` gives the workflow's verdict and both print the run's expected cost.
 
 Each case drives the real workflow (a copy of it on the tiny dictionary of tests/conftest.py) with a dry
-run where that shows the verdict; the cases after a complete run share one run (module fixture). All are
-``slow``; tests/test_bad_config.py calls the same checks directly in the fast tier.
+run where that shows the verdict; the cases after a complete run share one run with those of
+tests/test_bad_inputs.py (``complete_profile_run`` of tests/conftest.py). All are ``slow``;
+tests/test_bad_config.py calls the same checks directly in the fast tier.
 """
 
 from __future__ import annotations
@@ -172,11 +173,9 @@ def test_check_config_gives_the_workflows_verdict_and_the_cost(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def complete(tmp_path_factory) -> Path:
-    work = profile_workflow(tmp_path_factory.mktemp("complete") / "w")
-    res = _run(work, TARGET, "--cores", "2", "--configfile", CONFIG)
-    assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
-    return work
+def complete(complete_profile_run) -> Path:
+    """The tiny profile workflow run to Table 1 once (tests/conftest.py): tests change copies of it."""
+    return complete_profile_run
 
 
 def _copy(complete: Path, dest: Path) -> Path:
