@@ -533,7 +533,8 @@ class FastRenderer:
                             (t_mm, g, mu_per_mm),
                         )
                     )
-                albedo_derivs.append(np.stack([albedo[self.derivatives[i]] for i in albedo_index], axis=1))
+                if albedo_index:
+                    albedo_derivs.append(np.stack([albedo[self.derivatives[i]] for i in albedo_index], axis=1))
             else:
                 means.append(
                     accumulate(ps, self.alphas, refl.black_albedo, refl.white_albedo, rec.pixels, rec.width_mm)
