@@ -274,14 +274,14 @@ def clean_measurement_profiles(
     )
 
 
-@lru_cache(maxsize=2)
-def small_prepared(seed: int = 0):
-    """(SyntheticDictionary, PreparedDictionary) on :func:`small_grid`, cached per test session."""
+def prepare_synthetic(d, **options):
+    """:func:`stepedge.fit.search.prepare_dictionary` of a synthetic dictionary: its records, axes and
+    stderr, the default gradient settings unless ``options`` give them, and ``options``."""
     from stepedge.config import GradientSettings
     from stepedge.fit.search import prepare_dictionary
 
-    d = make_dictionary(**small_grid(), seed=seed)
-    p = prepare_dictionary(
+    options.setdefault("gradient", GradientSettings.from_section())
+    return prepare_dictionary(
         d.records,
         t_mm=d.t_mm,
         g=d.g,
@@ -290,6 +290,12 @@ def small_prepared(seed: int = 0):
         channel=d.channel,
         x_mm=d.x_mm,
         stderr=d.stderr,
-        gradient=GradientSettings.from_section(),
+        **options,
     )
-    return d, p
+
+
+@lru_cache(maxsize=2)
+def small_prepared(seed: int = 0):
+    """(SyntheticDictionary, PreparedDictionary) on :func:`small_grid`, cached per test session."""
+    d = make_dictionary(**small_grid(), seed=seed)
+    return d, prepare_synthetic(d)

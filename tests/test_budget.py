@@ -8,9 +8,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-from synthetic_dictionary import WHITE_RGB, make_dictionary, pixel_centres_mm, synthetic_profiles
+from synthetic_dictionary import WHITE_RGB, make_dictionary, pixel_centres_mm, prepare_synthetic, synthetic_profiles
 
-from stepedge.config import GradientSettings
 from stepedge.fit.budget import dominant_uncertainty, uncertainty_shares
 from stepedge.fit.chi2 import (
     channel_data,
@@ -19,7 +18,6 @@ from stepedge.fit.chi2 import (
     grid_chi2,
     theta_axes,
 )
-from stepedge.fit.search import prepare_dictionary
 
 N_PIXEL = 40
 GRID = {
@@ -49,17 +47,9 @@ def _derivatives(grid=GRID) -> np.ndarray:
 @pytest.fixture(scope="module")
 def budget_case():
     d = make_dictionary(**GRID, n_pixel=N_PIXEL, lowrank=True, common="path_set", seed=4)
-    prepared = prepare_dictionary(
-        d.records,
-        t_mm=d.t_mm,
-        g=d.g,
-        mu_per_mm=d.mu_per_mm,
-        alpha=d.alpha,
-        channel=d.channel,
-        x_mm=d.x_mm,
-        stderr=d.stderr,
+    prepared = prepare_synthetic(
+        d,
         error_cov=d.error_cov,
-        gradient=GradientSettings.from_section(),
         derivatives=_derivatives(),
         derivative_parameters=("thickness", "reflector_white"),
         setup_sd={"reflector_white": [0.004, 0.006, 0.005]},
@@ -233,17 +223,9 @@ def test_a_thickness_off_by_its_sd_is_covered_with_the_budget_and_missed_without
     }
     d = make_dictionary(**grid, n_pixel=N_PIXEL, lowrank=True, common="path_set", seed=11, rel_stderr=0.0005)
     sd_t = 0.02
-    prepared = prepare_dictionary(
-        d.records,
-        t_mm=d.t_mm,
-        g=d.g,
-        mu_per_mm=d.mu_per_mm,
-        alpha=d.alpha,
-        channel=d.channel,
-        x_mm=d.x_mm,
-        stderr=d.stderr,
+    prepared = prepare_synthetic(
+        d,
         error_cov=d.error_cov,
-        gradient=GradientSettings.from_section(),
         derivatives=_derivatives(grid),
         derivative_parameters=("thickness", "reflector_white"),
         thickness_sd_mm=sd_t,

@@ -35,7 +35,7 @@ import numpy as np
 from stepedge.config import Config, ReflectorAlbedos, RenderSettings, Setup, band_names
 from stepedge.io import import_closure, source_hash
 from stepedge.provenance import json_sha256
-from stepedge.render.setup import Interface, coating_interface
+from stepedge.render.setup import Interface, coating_interface, trace_model
 from stepedge.seeds import derive_seed, pass_seed
 
 __all__ = [
@@ -119,12 +119,7 @@ def response_model(
         "roughness": refl.roughness,
         "coating_ior": refl.coating_ior,
         "coating_thickness_mm": refl.coating_thickness_mm,
-        "interfaces": setup.interfaces,
-        "illumination": dataclasses.asdict(setup.illumination),
-        "variant": settings.variant,
-        "max_depth": settings.max_depth,
-        "rr_depth": settings.rr_depth,
-        "seed": settings.seed,
+        **trace_model(setup, settings),
         "paths": paths,
         "passes": passes,
         "code": source_hash(*import_closure("render.bare_print", "render.fastpath")),

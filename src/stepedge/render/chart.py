@@ -38,7 +38,7 @@ from stepedge.config import RenderSettings, Setup
 from stepedge.io import import_closure, source_hash
 from stepedge.medium import Medium
 from stepedge.provenance import json_sha256
-from stepedge.render.setup import Interface
+from stepedge.render.setup import Interface, trace_model
 from stepedge.seeds import derive_seed, pass_seed
 
 __all__ = [
@@ -189,13 +189,8 @@ def table_model(
     return {
         "sample_ior": setup.sample.ior,
         "sample_roughness": setup.sample.roughness,
-        "interfaces": setup.interfaces,
-        "illumination": dataclasses.asdict(setup.illumination),
         "lateral_extent_mm": setup.lateral_extent_mm,
-        "variant": settings.variant,
-        "max_depth": settings.max_depth,
-        "rr_depth": settings.rr_depth,
-        "seed": settings.seed,
+        **trace_model(setup, settings),
         "paths": paths,
         "passes": passes,
         "g": [float(x) for x in g_values],

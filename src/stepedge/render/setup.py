@@ -12,12 +12,15 @@ no renderer.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
-from stepedge.config import Setup
+from stepedge.config import RenderSettings, Setup
 
 __all__ = [
     "Interface",
+    "trace_model",
     "COATING",
     "coating_interface",
     "stack_interfaces",
@@ -150,3 +153,18 @@ def white_reference(setup: Setup) -> float:
 
     a, b = math.radians(ill.theta_min_deg), math.radians(ill.theta_max_deg)
     return math.sin(b) ** 2 - math.sin(a) ** 2
+
+
+def trace_model(setup: Setup, settings: RenderSettings) -> dict[str, Any]:
+    """What, besides a stack's geometry and the path counts, determines a fast-renderer trace, as
+    JSON-compatible data: the interfaces' model, the light and the render settings the tracer takes
+    (variant, max_depth, rr_depth, seed). The cached renders' keys (the bare print's response, the
+    chart's patch table) start from it."""
+    return {
+        "interfaces": setup.interfaces,
+        "illumination": dataclasses.asdict(setup.illumination),
+        "variant": settings.variant,
+        "max_depth": settings.max_depth,
+        "rr_depth": settings.rr_depth,
+        "seed": settings.seed,
+    }
