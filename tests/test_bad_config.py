@@ -209,9 +209,10 @@ def test_one_file_given_as_two_captures_stops_naming_both_rows(tmp_path):
 
 
 def test_the_expected_cost_is_the_measured_one_and_warns_above_the_threshold():
-    """The paper's dictionary (config/paper.yaml over config/config.yaml): docs/speed.md measured 0.33-0.36
-    core-hours in CPU time for its 105 render jobs (0.26-0.29 with single-scattering interfaces); a grid ten
-    times larger in g and t warns."""
+    """The paper's dictionary (config/paper.yaml over config/config.yaml): docs/speed.md measured 0.45
+    core-hours in CPU time for its 105 render jobs with the default record derivatives (the thickness's
+    sides on 2 of 16 passes), 0.33-0.36 without them (0.26-0.29 with single-scattering interfaces); a grid
+    ten times larger in g and t warns."""
     from conftest import REPO
 
     from stepedge.config import check_config_file
@@ -222,8 +223,11 @@ def test_the_expected_cost_is_the_measured_one_and_warns_above_the_threshold():
     paper = make_plan(data)
     cost = run_cost(paper)
     assert cost.render_jobs == 105 and cost.jobs > cost.render_jobs
-    assert 0.29 < cost.core_hours < 0.37, cost
-    single_setup = {"interfaces": "single_scattering", "reflector": {"albedo_meaning": "base"}}
+    assert 0.40 < cost.core_hours < 0.50, cost
+    exact = {"uncertainty": {"thickness_mm": 0.0}}  # no geometric derivative: the records' traces alone
+    bare = run_cost(make_plan(merged(data, {"setup": exact})))
+    assert 0.29 < bare.core_hours < 0.37, bare
+    single_setup = {"interfaces": "single_scattering", "reflector": {"albedo_meaning": "base"}, **exact}
     single = run_cost(make_plan(merged(data, {"setup": single_setup})))
     assert 0.24 < single.core_hours < 0.30, single
     assert cost_report(paper)[1] == []

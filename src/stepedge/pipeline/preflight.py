@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 from stepedge.config import Config, ConfigError, band_names
 from stepedge.formats.results_json import read_results_json
 from stepedge.formats.setup_stamp import read_setup_stamp, recorded_digest, write_setup_stamp
+from stepedge.render.derivatives import difference_sides
 from stepedge.render.fastpath import events_per_path
 from stepedge.render.setup import stack_interfaces
 from stepedge.render.volpath import band_groups
@@ -31,6 +32,7 @@ __all__ = [
     "STORE_CONSUMERS",
     "RunCost",
     "run_cost",
+    "derivative_trace_factor",
     "cost_report",
     "check_profiles_show_a_step",
     "check_planning_table1",
@@ -79,15 +81,30 @@ class RunCost:
     unit: str
 
 
+def derivative_trace_factor(config: Config) -> float:
+    """How many path sets' tracing one path set of the fast renderer costs with the record derivatives
+    of ``setup.uncertainty`` (:mod:`stepedge.render.derivatives`): 1 for the records, plus, for every
+    geometric parameter rendered, its difference's sides (two, one where it is one-sided) traced on
+    ``derivative_passes`` of the ``render.passes``. The albedos' derivatives trace nothing."""
+    setup, passes = config.setup, config.render.passes
+    share = setup.uncertainty.geometric_passes(passes) / passes
+    sides = sum(
+        sum(1 for d in difference_sides(setup, name) if d != 0.0) for name in setup.uncertainty.rendered_geometric()
+    )
+    return 1.0 + sides * share
+
+
 def run_cost(plan: Plan) -> RunCost:
     """The expected cost of ``plan`` run from nothing (:class:`RunCost`): the dictionary's rendering from
-    the renderer's measured throughput, and the jobs of every rule of the default target."""
+    the renderer's measured throughput (with the record derivatives' traces,
+    :func:`derivative_trace_factor`), and the jobs of every rule of the default target."""
     config = plan.config
     g, r = config.grid, config.render
     if r.integrator == "fast":  # one path set per (t, g, mu) serves the whole alpha axis
         walk = any(itf.walk for itf in stack_interfaces(config.setup, 1.0))
         seconds = (
             (ROUGH_WALK_FACTOR if walk else 1.0)
+            * derivative_trace_factor(config)
             * len(g.g)
             * sum(
                 r.paths_per_set * events_per_path(mu * t, r.max_depth) / FAST_EVENTS_PER_CPU_SECOND
