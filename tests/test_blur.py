@@ -10,7 +10,7 @@ from synthetic_dictionary import clean_measurement_profiles, make_dictionary, sm
 
 from stepedge.capture.profiles import Profiles
 from stepedge.config import FitSettings
-from stepedge.fit.blur import blur_records, choose_blur
+from stepedge.fit.blur import blur_interval_mm, blur_records, blur_sd_mm, choose_blur
 from stepedge.fit.measurement import fit_measurements
 from stepedge.fit.search import prepare_dictionary
 
@@ -35,6 +35,8 @@ def _prepare(d, sigma_mm=0.0):
         error_cov=d.error_cov,
         error_sharing="path_set",
         gradient=_settings().gradient,
+        derivative_blur_mm=sigma_mm,
+        unblurred=d.records,
     )
 
 
@@ -103,3 +105,64 @@ def test_blurred_records_explain_blurred_profiles(dictionary):
         iv = f.uncertainty.intervals
         assert iv["mu_per_mm"].lo <= 1.5 * (1 + 1e-9) and iv["mu_per_mm"].hi >= 1.5 * (1 - 1e-9), f
         assert iv["alpha"].lo <= 0.5 + 1e-9 and iv["alpha"].hi >= 0.5 - 1e-9, f
+
+
+def test_the_searched_line_spreads_sd_is_the_curvature_and_the_grid_step():
+    grid = np.arange(0.0, 0.0801, 0.005)
+    curve = ((grid - 0.021) / 0.002) ** 2 + 7.0  # a chi-square with sd 0.002 about 0.021
+    sd = blur_sd_mm("search", 0.02, grid, curve)
+    assert sd == pytest.approx(np.sqrt(0.002**2 + 0.005**2 / 12), rel=1e-9)
+    lo, hi = blur_interval_mm(0.02, sd, 0.95)
+    assert lo == pytest.approx(0.02 - 1.959964 * sd, rel=1e-5) and hi == pytest.approx(0.02 + 1.959964 * sd, rel=1e-5)
+    assert blur_interval_mm(0.001, 0.01, 0.95)[0] == 0.0  # an sd is never negative
+    assert blur_sd_mm("measured", 0.02, stderr_mm=0.0004) == 0.0004
+    assert blur_sd_mm("fixed", 0.02) is None and blur_sd_mm("none", 0.0) is None
+    assert blur_sd_mm("search", 0.0, grid, -curve) is None  # a maximum has no curvature of a minimum
+
+
+def test_the_searched_line_spread_lies_within_its_sd_of_the_truth(dictionary):
+    """Five draws of the three materials' noise: the searched sd is within 3 of its own sds of the camera's."""
+    d = dictionary
+    p = _prepare(d)
+    settings = _settings(
+        gamma={"mode": "fixed", "value": 1.0}, blur={"mode": "search", "max_mm": 0.08, "step_mm": 0.005}
+    )
+    for seed in range(5):
+        blur = choose_blur(p, _measurements(d, SIGMA_MM, np.random.default_rng(100 + seed)), settings)
+        sd = blur_sd_mm(blur.mode, blur.sigma_mm, blur.grid_mm, blur.objective)
+        assert sd is not None and abs(blur.sigma_mm - SIGMA_MM) <= 3 * sd, (seed, blur.sigma_mm, sd)
+
+
+def test_the_line_spreads_column_is_the_records_derivative_and_widens_the_intervals(dictionary):
+    """The budget's ``blur`` column is d(record)/d(sigma) times the sd, as a finer central difference
+    of the blurred records gives it; with it no interval narrows, and profiles seen through a wider line
+    spread than the records were blurred with are explained better (a smaller Birge ratio)."""
+    from stepedge.fit.measurement import _global_columns
+
+    d = dictionary
+    dx = float(d.x_mm[1] - d.x_mm[0])
+    p = _prepare(d, SIGMA_MM)
+    (meas,) = _measurements(d, SIGMA_MM, np.random.default_rng(3))[:1]
+    ref = int(np.ravel_multi_index((1, 1, 2), p.grid_shape))  # (g, mu, alpha)
+    t_idx = np.arange(len(d.t_mm))
+    names, cols = _global_columns(p, meas, 1, t_idx, ref, None, (SIGMA_MM, 0.004))
+    assert names == ("blur",) and cols.shape == (len(t_idx), 1, p.profiles.shape[-1])
+    h = 5e-4
+    up, down = (blur_records(d.records.astype(np.float64), SIGMA_MM + s, dx) for s in (h, -h))
+    numeric = ((up - down) / (2 * h)).reshape(len(d.t_mm), -1, *d.records.shape[-2:])[:, ref, 1] * 0.004
+    scale = np.abs(numeric).max()
+    assert scale > 0 and np.abs(cols[:, 0] - numeric).max() < 0.01 * scale, (np.abs(cols[:, 0] - numeric).max(), scale)
+    with pytest.raises(ValueError, match="records are blurred by 0.04 mm"):
+        _global_columns(p, meas, 1, t_idx, ref, None, (0.03, 0.004))
+    settings = _settings(gamma={"mode": "fixed", "value": 1.0}, g={"mode": "fixed", "value": 0.4})
+    plain = fit_measurements(p, [meas], settings)
+    blurred = fit_measurements(p, [meas], settings, line_spread_mm=(SIGMA_MM, 0.004))
+    for a, b in zip(plain.constrained, blurred.constrained):
+        ia, ib = a.uncertainty.intervals["mu_per_mm"], b.uncertainty.intervals["mu_per_mm"]
+        assert ib.lo <= ia.lo * (1 + 1e-9) and ib.hi >= ia.hi * (1 - 1e-9), (a.channel, ia, ib)
+        assert "blur" in b.uncertainty.shares and "blur" not in a.uncertainty.shares
+    (wide,) = _measurements(d, 1.25 * SIGMA_MM, np.random.default_rng(3))[:1]
+    plain = fit_measurements(p, [wide], settings)
+    blurred = fit_measurements(p, [wide], settings, line_spread_mm=(SIGMA_MM, 0.25 * SIGMA_MM))
+    birge = [(a.uncertainty.birge, b.uncertainty.birge) for a, b in zip(plain.constrained, blurred.constrained)]
+    assert all(b <= a * (1 + 1e-9) for a, b in birge) and any(b < a - 0.02 for a, b in birge), birge

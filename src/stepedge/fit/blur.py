@@ -22,14 +22,22 @@ channel, each channel's statistic minimised over its best records by Eq. 1 witho
 little). Media that scatter blur the edge themselves,
 so only the channels with sharp edges choose the sd; a medium's own blur is the same at every sd and
 drops out of the choice. Profiles rendered without blur (the volpath validation set) choose 0.
+
+The line spread is an estimate like gamma: its standard deviation (:func:`blur_sd_mm`) is the
+measurement's standard error (``measured``) or the summed statistic's curvature at its minimum
+(``search``, as gamma's); it enters every channel's intervals as one more column of the setup's budget
+(``blur``, :func:`stepedge.fit.measurement.fit_measurements`'s ``line_spread_mm``), and its interval
+(:func:`blur_interval_mm`) is reported beside gamma's. A ``fixed`` or ``none`` line spread is exact.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from scipy import stats
 from scipy.ndimage import gaussian_filter1d
 from threadpoolctl import threadpool_limits
 
@@ -39,7 +47,7 @@ from stepedge.fit.chi2 import channel_data, profiles_chi2
 from stepedge.fit.measurement import measurement_sigma, select_gamma
 from stepedge.fit.search import PreparedDictionary, objective_at_gamma, quadratic_coefficients, validate_measurement
 
-__all__ = ["BlurChoice", "blur_records", "choose_blur"]
+__all__ = ["BlurChoice", "blur_records", "choose_blur", "blur_sd_mm", "blur_interval_mm", "line_spread_of"]
 
 
 @dataclass(frozen=True)
@@ -107,3 +115,49 @@ def choose_blur(
         grid_mm=tuple(float(v) for v in sigmas),
         objective=tuple(float(v) for v in total),
     )
+
+
+def blur_sd_mm(
+    mode: str,
+    sigma_mm: float,
+    grid_mm: Sequence[float] = (),
+    objective: Sequence[float] = (),
+    stderr_mm: float | None = None,
+) -> float | None:
+    """The standard deviation of the line spread's sd as chosen by ``mode``: the measurement's standard
+    error (``measured``); for ``search`` the curvature of the summed statistic (a chi-square) at its
+    minimum, ``sqrt(2 / f'')`` of the parabola through the minimum and its neighbours on the grid (the
+    grid's first three at its end), with the grid's own resolution added in quadrature (the search
+    returns a grid point: a uniform error of one step, sd ``step / sqrt(12)``); None for ``fixed`` and
+    ``none`` (exact) or a curve without curvature."""
+    if mode == "measured":
+        return None if stderr_mm is None else float(stderr_mm)
+    if mode != "search" or len(grid_mm) < 3:
+        return None
+    x, f = np.asarray(grid_mm, dtype=np.float64), np.asarray(objective, dtype=np.float64)
+    i = int(np.clip(np.argmin(f), 1, x.size - 2))
+    a = np.polyfit(x[i - 1 : i + 2], f[i - 1 : i + 2], 2)[0]
+    if not a > 0:
+        return None
+    step = float(x[i + 1] - x[i])
+    return float(np.sqrt(1.0 / a + step**2 / 12.0))  # f = a s^2 + ...: f'' = 2a, sd = sqrt(2 / f'')
+
+
+def blur_interval_mm(sigma_mm: float, sd_mm: float | None, confidence: float) -> tuple[float, float] | None:
+    """The line spread's interval at ``confidence``: ``sigma +- z sd`` (normal), its lower end at 0
+    at the least; None without an sd."""
+    if sd_mm is None or not np.isfinite(sd_mm):
+        return None
+    z = float(stats.norm.ppf(0.5 + 0.5 * confidence))
+    return max(0.0, sigma_mm - z * sd_mm), sigma_mm + z * sd_mm
+
+
+def line_spread_of(result: Any) -> tuple[float, float] | None:
+    """A global fit's (or measurement's) line spread and its standard deviation, ``(sigma_mm, sd_mm)``
+    (:func:`blur_sd_mm` of its ``blur_*`` fields), or None where it is exact or none."""
+    sd = blur_sd_mm(
+        result.blur_mode, result.blur_sigma_mm, result.blur_grid_mm, result.blur_objective, result.blur_sigma_mm_stderr
+    )
+    if sd is None or not result.blur_sigma_mm > 0:
+        return None
+    return float(result.blur_sigma_mm), sd

@@ -294,6 +294,7 @@ def _prepare_channels(
     settings: FitSettings,
     lattice: np.ndarray,
     gamma_sd_value: float | None = None,
+    line_spread_mm: tuple[float, float] | None = None,
 ) -> list[_Channel]:
     """Every channel of one material: its data, grid statistic, dictionary spread and likelihood slices over g."""
     t_idx = validate_measurement(prepared, meas)
@@ -304,10 +305,7 @@ def _prepare_channels(
         ch = _Channel(
             meas=meas, c=c, t_idx=t_idx, sigma=sigma, objective=objective[c], free_best=int(np.argmin(objective[c]))
         )
-        extra = None
-        if gamma_sd_value is not None and np.isfinite(gamma_sd_value) and gamma_sd_value > 0:
-            # r = gamma a - b moves by a d(gamma): gamma's uncertainty is one more column, over the thicknesses
-            extra = (("gamma",), np.asarray(meas.values[:, c], dtype=np.float64)[:, None, :] * gamma_sd_value)
+        extra = _global_columns(prepared, meas, c, t_idx, ch.free_best, gamma_sd_value, line_spread_mm)
         ch.data = channel_data(
             prepared,
             c,
@@ -325,6 +323,39 @@ def _prepare_channels(
         ch.g_likelihood = np.array([ch.slices.min_at(float(g)) for g in lattice])
         out.append(ch)
     return out
+
+
+def _global_columns(
+    prepared: PreparedDictionary,
+    meas: Profiles,
+    c: int,
+    t_idx: np.ndarray,
+    reference: int,
+    gamma_sd_value: float | None,
+    line_spread_mm: tuple[float, float] | None,
+) -> tuple[tuple[str, ...], np.ndarray] | None:
+    """The budget's columns (names, (n_t, k, px)) of the global estimates every channel shares: gamma's
+    (the residual ``gamma a - b`` moves by ``a d(gamma)``) and the line spread's (the blurred record
+    ``b`` at ``reference`` moves by ``db/d(sigma)``, :meth:`PreparedDictionary.line_spread_derivative`,
+    times the sd's standard deviation); None where neither has one."""
+    names, cols = [], []
+    if gamma_sd_value is not None and np.isfinite(gamma_sd_value) and gamma_sd_value > 0:
+        names.append("gamma")
+        cols.append(np.asarray(meas.values[:, c], dtype=np.float64) * gamma_sd_value)
+    if (
+        line_spread_mm is not None
+        and line_spread_mm[0] > 0
+        and np.isfinite(line_spread_mm[1])
+        and line_spread_mm[1] > 0
+    ):
+        if abs(line_spread_mm[0] - prepared.derivative_blur_mm) > 1e-12 * max(line_spread_mm[0], 1.0):
+            blurred = prepared.derivative_blur_mm
+            raise ValueError(f"line spread {line_spread_mm[0]} mm given, but the records are blurred by {blurred} mm")
+        names.append("blur")
+        cols.append(prepared.line_spread_derivative(t_idx, c, reference) * line_spread_mm[1])
+    if not names:
+        return None
+    return tuple(names), np.stack(cols, axis=1)
 
 
 def _channel_fit(
@@ -428,6 +459,7 @@ def _global_part(
     g_uncertainty: tuple[float, float, float] | None,
     with_channels: bool,
     gamma_sd_value: float | None = None,
+    line_spread_mm: tuple[float, float] | None = None,
 ) -> _GlobalPart:
     """Gamma by Eq. 3, g by Eq. 4 and the g mode's choice (:data:`G_MODES`). ``with_channels``: every
     channel prepared for its fit (its likelihood slices over g); without, only where the global range
@@ -450,7 +482,9 @@ def _global_part(
     lattice = g_lattice(prepared, G_LATTICE_STEPS)
     prepare_all = with_channels or mode == "select"
     channels = {
-        m.material: _prepare_channels(prepared, m, o, gamma, settings, lattice, gamma_sd_value) if prepare_all else []
+        m.material: _prepare_channels(prepared, m, o, gamma, settings, lattice, gamma_sd_value, line_spread_mm)
+        if prepare_all
+        else []
         for m, o in zip(measurements, objectives)
     }
     if gamma_sd_value is None and settings.gamma.mode == "search" and prepare_all:
@@ -501,6 +535,7 @@ def fit_measurements(
     extra_status: Mapping[tuple[str, str], Sequence[str]] | None = None,
     g_uncertainty: tuple[float, float, float] | None = None,
     gamma_sd_value: float | None = None,
+    line_spread_mm: tuple[float, float] | None = None,
 ) -> MeasurementResult:
     """The whole measurement: gamma by Eq. 3 (:func:`select_gamma`), g by Eq. 4 (:data:`G_MODES`, by
     ``fit.g.mode``), fits by Eq. 1 constrained and free, each with its intervals, refined estimate and status.
@@ -520,6 +555,9 @@ def fit_measurements(
         Gamma's own standard deviation (a global fit's, :func:`gamma_sd`): it enters every channel's
         statistic as one more column of the setup's budget (the measured profiles times it). Without
         it, with gamma searched, it is estimated and reported (``gamma_sd``) but not propagated.
+    line_spread_mm : (sigma_mm, sd_mm), optional
+        The line spread the records were blurred with and its standard deviation
+        (:func:`stepedge.fit.blur.blur_sd_mm`): one more column of every channel's budget, ``blur``.
 
     Returns
     -------
@@ -527,7 +565,7 @@ def fit_measurements(
     """
     constrained, free = [], []
     with threadpool_limits(limits=1, user_api="blas"):  # small products: threads only contend
-        part = _global_part(prepared, measurements, settings, g_uncertainty, True, gamma_sd_value)
+        part = _global_part(prepared, measurements, settings, g_uncertainty, True, gamma_sd_value, line_spread_mm)
         extra = _extra_status(measurements, extra_status)
         choice = part.choice
         for m, chs in part.channels.items():

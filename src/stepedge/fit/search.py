@@ -84,6 +84,22 @@ class PreparedDictionary:
     setup_sd: Mapping[str, np.ndarray] = field(default_factory=dict)
     thickness_sd_mm: float = 0.0
     derivative_blur_mm: float = 0.0
+    unblurred: np.ndarray | None = field(default=None, repr=False)
+
+    def line_spread_derivative(self, t_idx: np.ndarray, channel: int, record: int) -> np.ndarray:
+        """d(record)/d(sigma) of the records blurred by the line spread ``derivative_blur_mm``, (n_t, px):
+        a central difference (steps of 5 % of sigma) of :func:`stepedge.fit.blur.blur_records`'s filter on
+        the records as rendered (``unblurred``, (t, g, mu, alpha, channel, px)), so that it is the
+        derivative of the blur the fit applies, sampled kernel and all."""
+        if self.unblurred is None or not self.derivative_blur_mm > 0:
+            raise ValueError("the line spread's derivative needs the records as rendered and a line spread > 0")
+        ig, im, ia = np.unravel_index(int(record), self.grid_shape)
+        raw = np.asarray(self.unblurred[np.asarray(t_idx), ig, im, ia, channel], dtype=np.float64)  # (n_t, px)
+        h = 0.05 * self.derivative_blur_mm
+        up, down = (
+            gaussian_filter1d(raw, (self.derivative_blur_mm + s) / self.dx_mm, axis=-1, mode="nearest") for s in (h, -h)
+        )
+        return (up - down) / (2.0 * h)
 
     def budget_columns(
         self, t_idx: np.ndarray, channel: int, record: int, thickness_sd_mm: Sequence[float] | None = None
@@ -187,14 +203,13 @@ def prepare_dictionary(
     setup_sd: Mapping[str, Sequence[float] | float] | None = None,
     thickness_sd_mm: float = 0.0,
     derivative_blur_mm: float = 0.0,
+    unblurred: np.ndarray | None = None,
 ) -> PreparedDictionary:
-    """Rearrange a dictionary (t, g, mu, alpha, channel, pixel) and precompute its gradients once.
-
-    Gradients are estimated per record with the same estimator that is applied to measured profiles.
-    The setup's budget (:meth:`PreparedDictionary.budget_columns`): ``derivatives`` (t, g, mu, alpha,
-    parameter, channel, pixel) with respect to ``derivative_parameters`` (kept as given), ``setup_sd``
-    the sd of each, ``thickness_sd_mm`` a thickness's default sd, ``derivative_blur_mm`` the records' blur.
-    """
+    """Rearrange a dictionary (t, g, mu, alpha, channel, pixel) and precompute its gradients once (with
+    the estimator applied to measured profiles). The budget (:meth:`PreparedDictionary.budget_columns`):
+    ``derivatives`` (t, g, mu, alpha, parameter, channel, pixel) with respect to ``derivative_parameters``,
+    ``setup_sd`` the sd of each, ``thickness_sd_mm`` a thickness's default sd, ``derivative_blur_mm`` the
+    records' blur, ``unblurred`` the records before it (by reference, for the line spread's derivative)."""
     if error_sharing not in ("path_set", "record"):
         raise ValueError(f"error_sharing must be 'path_set' or 'record', got {error_sharing!r}")
     rec = np.asarray(records)
@@ -247,6 +262,7 @@ def prepare_dictionary(
         **_budget_fields(derivatives, derivative_parameters, setup_sd, expected),
         thickness_sd_mm=float(thickness_sd_mm),
         derivative_blur_mm=float(derivative_blur_mm),
+        unblurred=unblurred,
     )
 
 

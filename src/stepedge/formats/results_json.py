@@ -28,6 +28,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from stepedge.fit.blur import blur_interval_mm, line_spread_of
 from stepedge.fit.flatness import FlatnessReport
 from stepedge.fit.intervals import Interval
 from stepedge.fit.measurement import (
@@ -176,8 +177,18 @@ def _global_fields(glob: GlobalFit | MeasurementResult) -> dict[str, Any]:
             "grid_mm": list(glob.blur_grid_mm),
             "objective": list(glob.blur_objective),
             "sigma_mm_stderr": glob.blur_sigma_mm_stderr,
+            **_blur_estimate(glob),
         },
     }
+
+
+def _blur_estimate(glob: GlobalFit | MeasurementResult) -> dict[str, Any]:
+    """The line spread's standard deviation and interval at the fit's confidence (derived: read back from
+    the other fields), where it has them."""
+    spread = line_spread_of(glob)
+    if spread is None:
+        return {"sd_mm": None, "interval_mm": None}
+    return {"sd_mm": spread[1], "interval_mm": list(blur_interval_mm(*spread, glob.confidence))}
 
 
 def global_fit_from_dict(d: Mapping[str, Any]) -> GlobalFit:

@@ -19,6 +19,7 @@ import pandas as pd
 from scipy import stats
 
 from stepedge.config import DEFAULT_BANDS
+from stepedge.fit.blur import blur_interval_mm, line_spread_of
 from stepedge.fit.chi2 import QUANTITIES, quantity_values
 from stepedge.fit.measurement import ChannelFit, MeasurementResult
 from stepedge.fit.results import g_constraint
@@ -311,8 +312,26 @@ def _caption(result: MeasurementResult, df: pd.DataFrame, which: Which, conf: st
         f"{' (at an end of its search range)' if result.gamma_at_bound else ''}"
         f"{_gamma_interval(result)}, "
         f"lambda = {_fmt(result.lambda_)}; records blurred by the camera's line spread, sd "
-        f"{_fmt(result.blur_sigma_mm)} mm (fit.blur: {result.blur_mode}). Bold: a channel whose status is "
-        "not ok (below)."
+        f"{_fmt(result.blur_sigma_mm)} mm{_blur_interval(result)} (fit.blur: {result.blur_mode}). Bold: a channel "
+        "whose status is not ok (below)."
+    )
+
+
+def _blur_interval(result: MeasurementResult) -> str:
+    """`` +- sd (interval [lo, hi] at the confidence, ...; in every channel's intervals)`` where the line
+    spread has an sd (measured, or searched: :func:`stepedge.fit.blur.line_spread_of`)."""
+    spread = line_spread_of(result)
+    if spread is None:
+        return ""
+    lo, hi = blur_interval_mm(spread[0], spread[1], result.confidence)
+    how = (
+        "measured on the bare reflector's edges"
+        if result.blur_mode == "measured"
+        else "from the summed statistic's curvature"
+    )
+    return (
+        f" +- {_fmt(spread[1])} ({_fmt(100 * result.confidence)} % interval [{_fmt(lo)}, {_fmt(hi)}] mm, {how}; "
+        "in every channel's intervals)"
     )
 
 
@@ -350,6 +369,8 @@ UNCERTAINTY_TEXT = {
     "sample_ior": "the sample's refractive index uncertainty (setup.uncertainty.sample_ior)",
     "sample_roughness": "the sample surfaces' roughness uncertainty (setup.uncertainty.sample_roughness)",
     "gamma": "the global scale gamma's own uncertainty (Eq. 3)",
+    "blur": "the camera's line spread's own uncertainty (fit.blur: measured on the bare reflector's edges, "
+    "or searched)",
 }
 
 

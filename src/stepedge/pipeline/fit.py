@@ -13,7 +13,7 @@ from typing import Any
 from stepedge.capture.line_spread import profile_line_spread_mm
 from stepedge.capture.profiles import Profiles
 from stepedge.config import Config, load_config
-from stepedge.fit.blur import blur_records, choose_blur
+from stepedge.fit.blur import blur_records, choose_blur, line_spread_of
 from stepedge.fit.measurement import (
     GlobalFitValues,
     MaterialFit,
@@ -123,6 +123,7 @@ def prepare(
         setup_sd=setup_sd(config, calibration_json),
         thickness_sd_mm=config.setup.uncertainty.thickness_mm,
         derivative_blur_mm=blur_sigma_mm,
+        unblurred=d.records if blur_sigma_mm > 0 else None,
     )
 
 
@@ -204,6 +205,7 @@ def fit_material_stage(rule: Rule) -> None:
         extra_status=extra,
         g_uncertainty=(glob.g_lo, glob.g_hi, glob.g_best) if glob.g_mode == "select" else None,
         gamma_sd_value=glob.gamma_sd if glob.gamma_sd == glob.gamma_sd else None,
+        line_spread_mm=line_spread_of(glob),
     )
     res = MaterialFit(material=material, at=GlobalFitValues.of(glob), constrained=res.constrained, free=res.free)
     (coeffs,) = quadratic_coefficients(prepared, [meas])
