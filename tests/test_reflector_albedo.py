@@ -251,3 +251,33 @@ def test_the_stages_render_the_base_and_the_fit_takes_their_store(tmp_path):
     assert attrs["reflector_white_albedo"] == list(config.setup.reflector.white_albedo)
     checked, _ = checked_dictionary(data, store, None, response)
     assert checked.setup == config.setup
+
+
+def _with(data: dict, setup: dict) -> dict:
+    return {**data, "setup": {**data["setup"], **setup}}
+
+
+def test_a_measured_albedos_sd_becomes_its_bases_through_the_prints_slope(glossy, tmp_path):
+    """The records' albedo derivatives are with respect to the base albedo they render: the budget takes a
+    glossy print's measured albedo's sd divided by dR/d(rho) at the solved base (the slope a central
+    difference of the response gives), and a Lambertian print's or a given base's as it is."""
+    from stepedge.pipeline.fit import setup_sd
+
+    config, response = glossy
+    path = tmp_path / "reflector_response.json"
+    write_reflector_response(path, response)
+    sds = {"uncertainty": {"reflector_white_albedo": 0.004, "reflector_black_albedo": [0.001, 0.002, 0.003]}}
+    glossy_config = bp.resolve_reflector(load_config(_with(_data(), sds)), response)
+    got = setup_sd(glossy_config, None, path)
+    for colour, given in (("white", (0.004,) * 3), ("black", (0.001, 0.002, 0.003))):
+        base = getattr(glossy_config.reflector_albedos, f"{colour}_base")
+        for s, b, sd in zip(given, base, got[f"reflector_{colour}"]):
+            h = 1e-4
+            slope = (response.reflectance(b + h) - response.reflectance(b - h)) / (2 * h)
+            assert response.slope(b) == pytest.approx(slope, rel=1e-6)
+            assert 0 < slope != pytest.approx(1.0, abs=0.01)  # the coating changes the scale
+            assert sd == pytest.approx(s / response.slope(b), rel=1e-12), (colour, b, sd, s, slope)
+    lambertian = load_config(_with(_data(roughness=0.0), sds))
+    assert setup_sd(lambertian, None)["reflector_white"] == (0.004,) * 3
+    base_given = load_config(_data(albedo_meaning="base") | {"setup": {**_data(albedo_meaning="base")["setup"], **sds}})
+    assert setup_sd(bp.resolve_reflector(base_given), None, path)["reflector_black"] == (0.001, 0.002, 0.003)

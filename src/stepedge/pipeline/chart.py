@@ -118,7 +118,7 @@ def fit_chart_stage(rule: Rule) -> None:
         rule.params["config"], rule.input["store"], rule.path("calibration"), rule.path("reflector")
     )
     glob = read_global_fit_json(rule.input["measurement"])
-    prepared = prepare(config, d, glob.blur_sigma_mm)
+    prepared = prepare(config, d, glob.blur_sigma_mm, rule.path("calibration"), rule.path("reflector"))
     measurements = read_measurements(rule.params["materials"], rule.paths("profiles"))
     step_edge = [f for p in rule.paths("fits") for f in read_material_fit_json(p).constrained]
     table = read_chart_table(rule.input["table"], key=table_key(config.setup, config.render, table_g(config.grid.g)))

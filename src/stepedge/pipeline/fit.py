@@ -34,6 +34,7 @@ from stepedge.formats.chart_fit import read_chart_fit_json
 from stepedge.formats.media import write_mitsuba_json, write_mitsuba_spectral_xml, write_mitsuba_xml
 from stepedge.formats.pbrt_media import write_pbrt_media
 from stepedge.formats.profiles_csv import read_profiles_csv
+from stepedge.formats.reflector_response import read_reflector_response
 from stepedge.formats.results_json import (
     read_global_fit_json,
     read_material_fit_json,
@@ -50,6 +51,7 @@ from stepedge.pipeline.stage import Rule
 from stepedge.plots.common import save_figure
 from stepedge.plots.fit import figure_best_fit, figure_distance_maps, figure_gamma_curve
 from stepedge.provenance import Provenance, config_digest, input_files, workflow_command
+from stepedge.render.bare_print import in_air_response
 from stepedge.render.dictionary import setup_digest, software_versions
 
 __all__ = [
@@ -80,10 +82,16 @@ def checked_dictionary(
     return config, open_dictionary(store, expected_digest=setup_digest(config))
 
 
-def setup_sd(config: Config, calibration_json: str | Path | None) -> dict[str, tuple[float, ...]]:
+def setup_sd(
+    config: Config, calibration_json: str | Path | None, reflector_response_json: str | Path | None = None
+) -> dict[str, tuple[float, ...]]:
     """The sd of each setup parameter of the budget but the sample thickness (config
     ``setup.uncertainty``), per band: the reflector albedos' as given, else the calibration's standard
-    error of the albedo it measured (``albedo_source: calibration``), else 0."""
+    error of the albedo it measured (``albedo_source: calibration``), else 0. The records' derivatives
+    are with respect to the base albedo they render: a glossy print's measured albedo's sd becomes its
+    base's through the chain rule, divided by the bare print's slope dR/d(rho) at the base
+    (:meth:`stepedge.render.bare_print.InAirResponse.slope`, the response of ``reflector_response_json``,
+    rendered when not given)."""
     unc = config.setup.uncertainty
     n = len(config.bands)
     stderr: dict[str, tuple[float, ...] | None] = {"white": None, "black": None}
@@ -93,6 +101,16 @@ def setup_sd(config: Config, calibration_json: str | Path | None) -> dict[str, t
             values = refl.get(f"{colour}_albedo_stderr")
             stderr[colour] = None if values is None else tuple(float(v) for v in values)
     out = {f"reflector_{c}": unc.albedo_sd(c, n, stderr[c]) for c in ("white", "black")}
+    albedos = config.reflector_albedos
+    if albedos.meaning == "measured" and config.setup.reflector.glossy and albedos.solved:
+        response = (
+            in_air_response(config.setup, config.render)
+            if reflector_response_json is None
+            else read_reflector_response(reflector_response_json)
+        )
+        for colour, base in (("white", albedos.white_base), ("black", albedos.black_base)):
+            sd = out[f"reflector_{colour}"]
+            out[f"reflector_{colour}"] = tuple(s / response.slope(b) if s > 0 else 0.0 for s, b in zip(sd, base))
     for name, sd in unc.geometric_sd().items():
         if name != "thickness":
             out[name] = (float(sd),) * n
@@ -100,7 +118,11 @@ def setup_sd(config: Config, calibration_json: str | Path | None) -> dict[str, t
 
 
 def prepare(
-    config: Config, d: Dictionary, blur_sigma_mm: float = 0.0, calibration_json: str | Path | None = None
+    config: Config,
+    d: Dictionary,
+    blur_sigma_mm: float = 0.0,
+    calibration_json: str | Path | None = None,
+    reflector_response_json: str | Path | None = None,
 ) -> PreparedDictionary:
     """The dictionary prepared for the fit with the config's gradient estimator, its records (and their
     setup derivatives) blurred by the camera's line spread (:func:`stepedge.fit.blur.blur_records`), with
@@ -120,7 +142,7 @@ def prepare(
         gradient=config.fit.gradient,
         derivatives=d.derivatives,
         derivative_parameters=d.derivative_parameters,
-        setup_sd=setup_sd(config, calibration_json),
+        setup_sd=setup_sd(config, calibration_json, reflector_response_json),
         thickness_sd_mm=config.setup.uncertainty.thickness_mm,
         derivative_blur_mm=blur_sigma_mm,
         unblurred=d.records if blur_sigma_mm > 0 else None,
@@ -144,7 +166,7 @@ def fit_global_stage(rule: Rule) -> None:
         rule.params["config"], rule.input["store"], rule.path("calibration"), rule.path("reflector")
     )
     measurements = read_measurements(rule.params["materials"], rule.paths("profiles"))
-    prepared = prepare(config, d, calibration_json=rule.path("calibration"))
+    prepared = prepare(config, d, 0.0, rule.path("calibration"), rule.path("reflector"))
     line_spread = rule.path("line_spread")
     measured = None
     if line_spread:  # the camera's, with the profile stage's resampling (stepedge.capture.line_spread)
@@ -152,7 +174,7 @@ def fit_global_stage(rule: Rule) -> None:
         measured = profile_line_spread_mm(camera_mm, camera_se, pitch_um, config.profile.interpolation_order)
     blur = choose_blur(prepared, measurements, config.fit, measured)
     if blur.sigma_mm > 0:
-        prepared = prepare(config, d, blur.sigma_mm, rule.path("calibration"))
+        prepared = prepare(config, d, blur.sigma_mm, rule.path("calibration"), rule.path("reflector"))
         log.info(
             "the records are blurred by the camera's line spread, sd %g mm (fit.blur.mode: %s)",
             blur.sigma_mm,
@@ -195,7 +217,7 @@ def fit_material_stage(rule: Rule) -> None:
         rule.params["config"], rule.input["store"], rule.path("calibration"), rule.path("reflector")
     )
     glob = read_global_fit_json(rule.input["measurement"])
-    prepared = prepare(config, d, glob.blur_sigma_mm, rule.path("calibration"))
+    prepared = prepare(config, d, glob.blur_sigma_mm, rule.path("calibration"), rule.path("reflector"))
     (meas,) = read_measurements([material], [rule.input["profiles"]])
     extra = {(material, ch): ("gamma_at_bound",) for ch in meas.bands} if glob.gamma_at_bound else None
     res = fit_measurements(

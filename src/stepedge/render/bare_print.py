@@ -84,6 +84,11 @@ class InAirResponse:
     def reflectance(self, rho: float) -> float:
         return float(np.polynomial.polynomial.polyval(rho, self.coefficients))
 
+    def slope(self, rho: float) -> float:
+        """dR/d(rho) at ``rho``: how much the measured value moves per unit of the base albedo (the chain
+        rule that turns a measured albedo's sd into its base's)."""
+        return float(np.polynomial.polynomial.polyval(rho, np.polynomial.polynomial.polyder(self.coefficients)))
+
     def stderr(self, rho: float) -> float:
         if self.per_pass is None:
             return 0.0
