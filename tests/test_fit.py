@@ -201,10 +201,11 @@ def test_flatness_flags_absorbing_channel_only():
     for f in res.constrained:
         if f.material == "absorbing":
             assert f.flagged and f.flatness.mu_flat, f.flatness
-            assert f.flatness.suggested_thickness_mm is not None
-            assert 0 < f.flatness.suggested_thickness_mm < 0.5
+            # the dictionary holds only the sample's 0.5 and 1 mm: no set of its thicknesses resolves it
+            assert f.flatness.resolving_thicknesses_mm == () and f.flatness.suggested_thickness_mm is None
         else:
             assert not f.flagged, f.flatness
+            assert f.flatness.resolving_thicknesses_mm == (0.5, 1.0)
             assert f.flatness.suggested_thickness_mm is None
 
 

@@ -53,7 +53,7 @@ def test_the_global_fit_is_the_measurement_s_global_part_and_round_trips(result,
     results_json.write_global_fit_json(glob, path)
     assert results_json.read_global_fit_json(path) == glob
     assert "constrained" not in json.loads(path.read_text())
-    with pytest.raises(ValueError, match=f"{path}: not a stepedge.measurement/2 document"):
+    with pytest.raises(ValueError, match=f"{path}: not a stepedge.measurement/3 document"):
         results_json.read_results_json(path)
     results_json.write_results_json(result, path)
     with pytest.raises(ValueError, match=f"{path}: not a stepedge.global_fit/1 document"):
@@ -82,17 +82,17 @@ def test_a_material_fit_round_trips_with_the_global_fit_s_values_alone(result, t
     doc = json.loads(path.read_text())
     assert doc["at"] == {"gamma": glob.gamma, "g_selected": glob.g_selected, "blur_sigma_mm": glob.blur_sigma_mm}
     assert not {"gamma_grid", "g_objective", "blur"} & set(doc)
-    with pytest.raises(ValueError, match=f"{path}: not a stepedge.measurement/2 document"):
+    with pytest.raises(ValueError, match=f"{path}: not a stepedge.measurement/3 document"):
         results_json.read_results_json(path)
     results_json.write_results_json(result, path)
-    with pytest.raises(ValueError, match=f"{path}: not a stepedge.material_fit/1 document"):
+    with pytest.raises(ValueError, match=f"{path}: not a stepedge.material_fit/2 document"):
         results_json.read_material_fit_json(path)
 
 
 def test_results_json_refuses_another_layout(tmp_path):
     path = tmp_path / "other.json"
     path.write_text(json.dumps({"gamma": 1.0}))
-    with pytest.raises(ValueError, match=f"{path}: not a stepedge.measurement/2 document"):
+    with pytest.raises(ValueError, match=f"{path}: not a stepedge.measurement/3 document"):
         results_json.read_results_json(path)
 
 

@@ -107,6 +107,63 @@ def test_the_lattice_probes_the_criterions_own_neighbours():
     np.testing.assert_allclose(1.0 - alpha, [0.4, 0.2, 0.1])
 
 
+def test_the_fit_suggests_the_thickness_the_plan_recommends_and_it_resolves_the_channel():
+    """An absorbing channel (mu 9/mm, alpha 0.05, like the demo's Cyan R) flat at a sample's 0.5 and
+    1 mm: the fit's flatness report (``stepedge.fit.flatness.assess_flatness``, as the fit calls it)
+    and the plan for that channel, on the same synthetic records at the same noise, choose the same
+    set of the dictionary's thicknesses, and the fit's suggested thickness is its thinner sample. At
+    that set the channel is discriminable by the plan's criterion, and the separation from the mu
+    neighbours is larger at the suggested thickness than at 0.5 mm: the thinner slab transmits the
+    light that tells the records apart (Sect. 6)."""
+    from synthetic_dictionary import make_dictionary, prepare_synthetic
+
+    from stepedge.config import FlatnessSettings, PlanningSettings
+    from stepedge.fit.flatness import assess_flatness, is_discriminable
+    from stepedge.medium import Medium
+    from stepedge.studies.planning import PlanTarget, plan_samples, point_terms, thickness_indices
+
+    flat, lambda_ = FlatnessSettings.from_section({}), 20.0
+    # the plan's own lattice around the channel (mu times and over 1.25, 1 - alpha over 2)
+    d = make_dictionary(t_mm=[0.1, 0.2, 0.5, 1.0], g=[0.4], mu_per_mm=[7.2, 9.0, 11.25], alpha=[0.05, 0.525], seed=3)
+    prepared = prepare_synthetic(d)
+    record = prepared.record_index(Medium(mu_per_mm=9.0, alpha=0.05, g=0.4))
+    sample = thickness_indices(prepared, [0.5, 1.0])
+    sigma = np.full((len(sample), prepared.x_mm.size), NOISE_SD)
+    report = assess_flatness(prepared, record, 0, np.array(sample), sigma, 1.0, flat, lambda_)
+    assert report.flagged and report.mu_flat, report
+
+    settings = PlanningSettings.from_section(
+        {
+            "thicknesses_mm": [0.1, 0.2, 0.5, 1.0],
+            "noise": {"sd_reflectance": NOISE_SD, "sd_relative": 0.0},
+            "g": 0.4,
+            "robustness": False,
+        }
+    )
+    target = PlanTarget(label="absorbing R", channel="R", mu_per_mm=(9.0, 9.0), alpha=(0.05, 0.05))
+    plan = plan_samples(prepared, [target], settings, flat, lambda_, records="dictionary")
+    assert plan.recommended.all_discriminable, plan.recommended
+    assert report.resolving_thicknesses_mm == plan.recommended.thicknesses_mm
+    assert report.suggested_thickness_mm == min(t for t in plan.recommended.thicknesses_mm if t not in (0.5, 1.0))
+    assert report.suggested_thickness_mm < 0.5
+
+    terms = point_terms(prepared, record, 0, settings.noise, flat, lambda_)
+    chosen = thickness_indices(prepared, report.resolving_thicknesses_mm)
+    assert is_discriminable(terms, chosen, flat) and not is_discriminable(terms, sample, flat)
+    (thin,) = thickness_indices(prepared, [report.suggested_thickness_mm])
+    mu_probes = [i for i, a in enumerate(terms.axes) if a == "mu"]
+    assert len(mu_probes) == 2
+    assert np.all(terms.separation[mu_probes, thin] > terms.separation[mu_probes, sample[0]]), terms.separation
+
+    # with only the sample's thicknesses to make, the plan finds no set either: the chart
+    only = PlanningSettings.from_section(
+        {"thicknesses_mm": [0.5, 1.0], "noise": {"sd_reflectance": NOISE_SD, "sd_relative": 0.0}, "g": 0.4}
+    )
+    (point,) = plan_samples(prepared, [target], only, flat, lambda_, records="dictionary").points
+    assert not point["discriminable"] and point["resolving_thicknesses_mm"] == []
+    assert point["way"].startswith("colour chart (chart_sheet)")
+
+
 @pytest.mark.slow
 def test_plan_recommends_a_thickness_that_makes_cyan_r_and_yellow_b_fit_unflagged():
     """The demo's Cyan R and Yellow B are flat at its 0.5 and 1 mm samples (Sect. 6). The plan, from a

@@ -13,10 +13,23 @@ distance ``delta = sum_t E d(P_S + eps, P_S)``, ``eps`` Gaussian with the measur
 combined with the dictionary stderr. An axis is *flat* when a probed neighbour on it has
 ``s < noise_factor * delta``: the data cannot tell those records apart (by the triangle inequality
 their fit objectives differ by at most ``s``).
+
+Which thickness. The same terms at every thickness of the dictionary judge any set ``T`` of them:
+``r(T) = sum_{t in T} s_t / sum_{t in T} delta_t`` per neighbour, the set discriminable when no judged
+axis has ``r < noise_factor``. :func:`resolving_set` picks such a set (fewest, then the widest margin);
+the sample plan (:mod:`stepedge.studies.planning`) calls it over its candidate thicknesses at the
+planned noise, the fit over the dictionary's thicknesses at the measured noise, so that the fit's
+suggestion is the plan's answer for the fitted record. The separation is carried by the light
+transmitted through the slab and falls with thickness where the channel absorbs, so a thinner set
+resolves an absorbing channel (the paper: ~0.1 mm); summing dilutes, so a thin sample beside a thick
+one must be thinner than it would have to be alone.
 """
 
 from __future__ import annotations
 
+import itertools
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,10 +40,15 @@ from stepedge.fit.search import PreparedDictionary
 
 __all__ = [
     "FlatnessReport",
-    "ThicknessSuggestion",
+    "PointTerms",
+    "MIN_SET_SIZE",
     "probe_neighbours",
     "separation",
-    "suggest_thickness",
+    "flatness_terms",
+    "axis_ratios",
+    "judged_ratio",
+    "is_discriminable",
+    "resolving_set",
     "assess_flatness",
 ]
 
@@ -43,7 +61,7 @@ class FlatnessReport:
     ----------
     noise_distance : float
         Expected Eq. 1 distance produced by noise alone (measurement sd scaled by gamma, combined with
-        the dictionary stderr), summed over thicknesses.
+        the dictionary stderr), summed over the sample's thicknesses.
     neighbour_ratios : tuple of (str, float, float, float)
         (axis, mu_per_mm, alpha, separation / noise_distance) for each probed neighbour.
     mu_flat, coalbedo_flat : bool
@@ -52,16 +70,15 @@ class FlatnessReport:
     flagged : bool
         An axis of ``fit.flat.axes`` is flat (default: ``mu_flat``): the channel is untrustworthy
         (the paper's bold entries).
-    decay_per_mm : float
-        Beer-Lambert rate ``k`` of the neighbour separation vs thickness, ``s(t) = s(t0) exp(-k (t-t0))``.
-    decay_source : str
-        ``"dictionary_interpolated"`` (between two dictionary thicknesses that bracket the threshold),
-        ``"dictionary"`` (log-linear fit over the dictionary thicknesses) or ``"beer_lambert_2mu"``.
+    resolving_thicknesses_mm : tuple of float
+        The sample plan's answer for the best record at the measured noise (:func:`resolving_set` over
+        every thickness of the dictionary): of the sets of them at which no judged axis is flat, the
+        fewest thicknesses, then the widest margin; empty when none is.
     suggested_thickness_mm : float or None
-        Thickness at which the separation reaches the noise threshold (flagged channels only).
-    suggestion_is_upper_bound : bool
-        True when the separation at the thinnest dictionary thickness was below the dictionary's noise
-        floor and the floor was used in its place: the needed thickness is then at most the suggestion.
+        The sample to print: the thinnest thickness of ``resolving_thicknesses_mm`` that the sample
+        lacks; None when that set is empty or made of the sample's own thicknesses. Given whether or not
+        the channel is flagged (a channel whose intervals say it is flat may pass the criterion by a
+        hair); Table 1 shows it for a channel whose status is flat.
     """
 
     noise_distance: float
@@ -69,20 +86,24 @@ class FlatnessReport:
     mu_flat: bool
     coalbedo_flat: bool
     flagged: bool
-    decay_per_mm: float
-    decay_source: str
+    resolving_thicknesses_mm: tuple[float, ...]
     suggested_thickness_mm: float | None
-    suggestion_is_upper_bound: bool
 
 
-@dataclass(frozen=True)
-class ThicknessSuggestion:
-    """Where the separation along the flattest axis reaches the noise threshold (``t_mm`` may be NaN)."""
+@dataclass(frozen=True, eq=False)
+class PointTerms:
+    """The flatness terms of one record on one channel at every thickness of the prepared dictionary:
+    ``separation`` (n_probe, n_t) the Eq. 2 distance to each probed neighbour (its axis in ``axes``),
+    ``noise`` (n_t,) the expected Eq. 2 noise distance. ``target`` labels it (the plan's target)."""
 
-    t_mm: float
-    decay_per_mm: float
-    source: str
-    upper_bound: bool
+    target: str
+    channel: str
+    record: int
+    mu_per_mm: float
+    alpha: float
+    axes: tuple[str, ...]
+    separation: np.ndarray
+    noise: np.ndarray
 
 
 def _neighbour_indices(values: np.ndarray, i: int, factor: float) -> list[int]:
@@ -124,53 +145,88 @@ def separation(
     ) + lambda_ * np.linalg.norm(prepared.gradients[t_idx, c, b] - prepared.gradients[t_idx, c, a], axis=-1)
 
 
-def suggest_thickness(
+def flatness_terms(
     prepared: PreparedDictionary,
+    record: int,
     channel_index: int,
-    best_index: int,
-    neighbours: list[int],
-    target: float,
+    sd: np.ndarray,
+    probes: Sequence[tuple[str, int]],
     lambda_: float,
-) -> ThicknessSuggestion:
-    """The thickness at which the separation from the nearest of ``neighbours`` reaches ``target``.
-
-    The separation is carried by light transmitted through the slab, so it is modelled with
-    Beer-Lambert, ``s(t) = s(t0) exp(-k (t - t0))``, over every thickness the dictionary holds (not only
-    the sample's: records at thinner or thicker t show where the channel becomes discriminable). Where
-    two dictionary thicknesses bracket the target with separations above the dictionary's own noise
-    floor (``E d`` for two stderr-noisy copies), ``t`` is interpolated between them; otherwise ``k`` and
-    ``s(t0)`` come from a log-linear fit over the resolved thicknesses, or ``k = 2 mu`` (double-pass
-    extinction of the best record) anchored at the thinnest thickness. Absorbing channels give ``k > 0``
-    and a thinner sample (the paper: ~0.1 mm); a separation growing with thickness (``k < 0``, e.g. weak
-    absorption of a very white material) gives a thicker one.
-    """
+    target: str = "",
+) -> PointTerms:
+    """The flatness terms of ``record`` on a channel at every thickness of the dictionary: the Eq. 2
+    separation from each probed neighbour (:func:`separation`) and the noise distance
+    ``delta_t = E d(P + eps, P)``, ``eps`` Gaussian with the per-pixel ``sd`` (n_t, n_pixel) combined
+    with the record's Monte Carlo stderr (:func:`stepedge.fit.distance.noise_distance`, over every
+    thickness at once). The fit and the sample plan both judge a set of thicknesses on these."""
     c = channel_index
     t_all = np.arange(prepared.t_mm.size)
-    s = np.min([separation(prepared, c, t_all, best_index, n, lambda_) for n in neighbours], axis=0)
-    best_all = prepared.profiles[t_all, c, best_index]
-    se_all = (
-        prepared.stderr[t_all, c, best_index].astype(np.float64)
-        if prepared.stderr is not None
-        else np.zeros_like(best_all)
+    best = prepared.profiles[t_all, c, record]
+    se = prepared.stderr[t_all, c, record].astype(np.float64) if prepared.stderr is not None else np.zeros_like(best)
+    sd = np.asarray(sd, dtype=np.float64)
+    delta = noise_distance(best, np.sqrt(sd**2 + se**2), lambda_=lambda_, gradient=prepared.gradient)
+    sep = (
+        np.stack([separation(prepared, c, t_all, record, n, lambda_) for _, n in probes])
+        if probes
+        else np.zeros((0, t_all.size))
     )
-    floor_all = noise_distance(best_all, np.sqrt(2.0) * se_all, lambda_=lambda_, gradient=prepared.gradient)
-    t = prepared.t_mm
-    order = np.argsort(t)
-    ok = s > floor_all
-    k, source = 2.0 * prepared.medium(best_index).mu_per_mm, "beer_lambert_2mu"
-    for lo, hi in zip(order[:-1], order[1:]):  # a bracket: resolved at lo, not at hi (or vice versa)
-        if ok[lo] and ok[hi] and (s[lo] - target) * (s[hi] - target) < 0:
-            frac = (np.log(target) - np.log(s[lo])) / (np.log(s[hi]) - np.log(s[lo]))
-            k = float(-(np.log(s[hi]) - np.log(s[lo])) / (t[hi] - t[lo]))
-            return ThicknessSuggestion(float(t[lo] + frac * (t[hi] - t[lo])), k, "dictionary_interpolated", False)
-    if np.count_nonzero(ok) >= 2 and np.ptp(t[ok]) > 0:
-        slope, intercept = np.polyfit(t[ok], np.log(s[ok]), 1)
-        t_star = (np.log(target) - intercept) / slope if slope != 0 else np.nan
-        return ThicknessSuggestion(float(t_star), float(-slope), "dictionary", False)
-    t0 = float(t[order[0]])
-    upper = bool(s[order[0]] <= floor_all[order[0]])
-    s0 = float(max(s[order[0]], floor_all[order[0]], 1e-300))
-    return ThicknessSuggestion(float(t0 - np.log(target / s0) / k), float(k), source, upper)
+    m = prepared.medium(record)
+    return PointTerms(
+        target=target,
+        channel=prepared.channel[c],
+        record=int(record),
+        mu_per_mm=m.mu_per_mm,
+        alpha=m.alpha,
+        axes=tuple(a for a, _ in probes),
+        separation=sep,
+        noise=np.asarray(delta),
+    )
+
+
+def axis_ratios(terms: PointTerms, t_idx: Sequence[int]) -> dict[str, float]:
+    """Per probed axis, the smallest ratio ``sum_t s_t / sum_t delta_t`` over its neighbours on ``t_idx``
+    (the separations and noise distances summed over the set, as the fit sums Eq. 1)."""
+    t = np.asarray(t_idx, dtype=int)
+    delta = float(terms.noise[t].sum())
+    out: dict[str, float] = {}
+    for axis, s in zip(terms.axes, terms.separation):
+        r = float(s[t].sum() / delta) if delta > 0 else math.inf
+        out[axis] = min(out.get(axis, math.inf), r)
+    return out
+
+
+def judged_ratio(ratios: Mapping[str, float], flat: FlatnessSettings) -> float:
+    """The ratio on the worst axis of ``flat.axes`` (inf when no judged axis has a neighbour)."""
+    return min((ratios[a] for a in flat.axes if a in ratios), default=math.inf)
+
+
+def is_discriminable(terms: PointTerms, t_idx: Sequence[int], flat: FlatnessSettings) -> bool:
+    """No axis of ``flat.axes`` is flat on ``t_idx`` (every neighbour at least ``noise_factor`` noise
+    distances away): the fit would not flag the channel for flatness."""
+    return judged_ratio(axis_ratios(terms, t_idx), flat) >= flat.noise_factor
+
+
+#: The fewest thicknesses of a set the plan and the fit consider (the paper's two samples).
+MIN_SET_SIZE = 2
+
+
+def resolving_set(
+    terms: PointTerms, t_mm: Sequence[float], candidates: Sequence[int], flat: FlatnessSettings, max_size: int
+) -> tuple[float, ...]:
+    """The set of the ``candidates`` (dictionary thickness indices), from :data:`MIN_SET_SIZE` up to
+    ``max_size`` thicknesses, that the sample plan would recommend for this one point: of the sets at
+    which it is discriminable (:func:`is_discriminable`), the fewest thicknesses, then the largest ratio
+    on the worst judged axis. Its thicknesses in mm, increasing; empty when no set is (every thickness
+    that can be made absorbs too much: the colour chart, Sect. 6)."""
+    t = np.asarray(t_mm, dtype=np.float64)
+    cand = sorted(int(i) for i in candidates)
+    for size in range(MIN_SET_SIZE, max_size + 1):
+        margins = {combo: judged_ratio(axis_ratios(terms, combo), flat) for combo in itertools.combinations(cand, size)}
+        ways = [combo for combo, r in margins.items() if r >= flat.noise_factor]
+        if ways:
+            best = min(ways, key=lambda combo: (-margins[combo], combo))
+            return tuple(float(t[i]) for i in best)
+    return ()
 
 
 def assess_flatness(
@@ -186,53 +242,33 @@ def assess_flatness(
     """Is the minimum at ``best_index`` discriminable given the noise? (module docstring)
 
     ``measurement_sigma`` is the measured profiles' per-pixel sd at the sample's thicknesses ``t_idx``
-    (before scaling by ``gamma``). A channel is flagged when an axis of ``settings.axes`` is flat; the
-    suggested thickness (flagged channels only) is where the flattest axis's separation reaches
-    ``noise_factor`` times the per-thickness noise distance, assuming the noise stays as measured.
+    (before scaling by ``gamma``); at the dictionary's other thicknesses the noise is taken to stay as
+    measured (its mean over the sample's thicknesses, per pixel). A channel is flagged when an axis of
+    ``settings.axes`` is flat at ``t_idx``. The thickness suggestion is the sample plan's criterion and
+    choice (:func:`resolving_set`) over every thickness of the dictionary.
     """
-    c = channel_index
-    best_p = prepared.profiles[t_idx, c, best_index]  # (n_t, px)
-    sig_meas = gamma * np.asarray(measurement_sigma, dtype=np.float64)
-    se = (
-        prepared.stderr[t_idx, c, best_index].astype(np.float64)
-        if prepared.stderr is not None
-        else np.zeros_like(best_p)
-    )
-    delta_t = noise_distance(best_p, np.sqrt(sig_meas**2 + se**2), lambda_=lambda_, gradient=prepared.gradient)
-    delta = float(delta_t.sum())
+    t_idx = np.asarray(t_idx, dtype=int)
+    sig = gamma * np.asarray(measurement_sigma, dtype=np.float64)
+    sd = np.broadcast_to(sig.mean(axis=0), (prepared.t_mm.size, sig.shape[-1])).copy()
+    sd[t_idx] = sig
     probes = probe_neighbours(prepared, best_index, settings)
-    sep_t: dict[str, list[np.ndarray]] = {}
+    terms = flatness_terms(prepared, best_index, channel_index, sd, probes, lambda_)
+    delta = float(terms.noise[t_idx].sum())
     ratios = []
-    for axis, n in probes:
-        s_t = separation(prepared, c, t_idx, best_index, n, lambda_)
-        sep_t.setdefault(axis, []).append(s_t)
+    for (axis, n), s in zip(probes, terms.separation):
         nb = prepared.medium(n)
-        ratios.append((axis, nb.mu_per_mm, nb.alpha, float(s_t.sum() / delta) if delta > 0 else float("inf")))
-    thr = settings.noise_factor
+        ratios.append((axis, nb.mu_per_mm, nb.alpha, float(s[t_idx].sum() / delta) if delta > 0 else math.inf))
     # an axis is flat when the minimum does not rise above the noise towards at least one neighbour
-    flat = {axis: any(r[3] < thr for r in ratios if r[0] == axis) for axis in ("mu", "coalbedo")}
-    flagged = any(flat[axis] for axis in settings.axes)
-    suggestion, k, source, upper = None, 2.0 * prepared.medium(best_index).mu_per_mm, "beer_lambert_2mu", False
-    axes = list(sep_t)
-    if axes:
-        # the flattest axis: the one whose nearer neighbour is least separated
-        s_axis = {a: np.min(np.stack(sep_t[a]), axis=0) for a in axes}
-        pool = [a for a in axes if a in settings.axes and flat[a]] or axes
-        worst = min(pool, key=lambda a: s_axis[a].sum())
-        sug = suggest_thickness(
-            prepared, c, best_index, [n for a, n in probes if a == worst], thr * float(delta_t.mean()), lambda_
-        )
-        k, source = sug.decay_per_mm, sug.source
-        if flagged and np.isfinite(sug.t_mm) and sug.t_mm > 0:
-            suggestion, upper = sug.t_mm, sug.upper_bound
+    flat = {axis: any(r[3] < settings.noise_factor for r in ratios if r[0] == axis) for axis in ("mu", "coalbedo")}
+    resolving = resolving_set(terms, prepared.t_mm, range(prepared.t_mm.size), settings, prepared.t_mm.size)
+    own = {float(prepared.t_mm[i]) for i in t_idx}
+    to_print = [t for t in resolving if not any(math.isclose(t, u, abs_tol=1e-9) for u in own)]
     return FlatnessReport(
         noise_distance=delta,
         neighbour_ratios=tuple(ratios),
         mu_flat=bool(flat["mu"]),
         coalbedo_flat=bool(flat["coalbedo"]),
-        flagged=bool(flagged),
-        decay_per_mm=float(k),
-        decay_source=source,
-        suggested_thickness_mm=suggestion,
-        suggestion_is_upper_bound=bool(upper and suggestion is not None),
+        flagged=any(flat[axis] for axis in settings.axes),
+        resolving_thicknesses_mm=resolving,
+        suggested_thickness_mm=min(to_print) if to_print else None,
     )

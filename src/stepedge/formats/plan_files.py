@@ -7,9 +7,11 @@ criterion's ``noise_factor``, ``mu_factor``, ``coalbedo_factor``, ``axes``), ``r
 set evaluated: ``thicknesses_mm, n_points, n_discriminable, all_discriminable, worst_ratio,
 per_target``: label -> ``[discriminable, points]``), ``recommended`` (one of them), ``contributions``
 (per recommended thickness: ``thickness_mm, adds_points``, and the sets ``without`` it and ``alone``),
-``points`` (the expected points at the recommended set: ``target, channel, mu_per_mm, alpha, way``
-(for a point it leaves flat: the smallest set of candidates that resolves it, or the colour chart), ``ratio``
-per axis in noise distances, ``discriminable``), ``calibrations`` (``parameter, label, unit, delta,
+``points`` (the expected points at the recommended set: ``target, channel, mu_per_mm, alpha``,
+``resolving_thicknesses_mm`` and ``way`` (for a point it leaves flat: the set of candidates it would
+recommend for that point alone, :func:`stepedge.fit.flatness.resolving_set`, the fit's choice too; empty,
+and the way the colour chart, where none resolves it), ``ratio`` per axis in noise distances,
+``discriminable``), ``calibrations`` (``parameter, label, unit, delta,
 median_distance_at_delta, required_accuracy_worst``, most effect first; empty without the robustness
 study) with ``calibration_note``, and the figure's axes and maps (``mu_axis``, ``alpha_axis``, ``maps``
 per candidate thickness, ``recommended_map``). Infinite ratios are written as null.

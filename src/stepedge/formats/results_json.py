@@ -1,8 +1,8 @@
 """The fit's JSON files: ``results/fit/measurement.json``, the global fit (schema
 ``stepedge.global_fit/1``: gamma, g and their curves, the camera's line spread), each material's
-``results/materials/<M>/fit.json`` (schema ``stepedge.material_fit/1``: ``material``, ``at``, the global
+``results/materials/<M>/fit.json`` (schema ``stepedge.material_fit/2``: ``material``, ``at``, the global
 fit it was made at by its values alone, ``gamma, g_selected, blur_sigma_mm``, and that material's channel
-fits, ``constrained`` and ``free``) and ``results/table1.json`` (schema ``stepedge.measurement/2``: the
+fits, ``constrained`` and ``free``) and ``results/table1.json`` (schema ``stepedge.measurement/3``: the
 global fit's fields and the channel fits of all materials).
 
 Each channel fit is flat: ``material, channel, mu_per_mm, alpha, g, fit_error, runner_up`` (a list of
@@ -65,9 +65,9 @@ __all__ = [
     "read_provenance",
 ]
 
-SCHEMA = "stepedge.measurement/2"
+SCHEMA = "stepedge.measurement/3"
 GLOBAL_SCHEMA = "stepedge.global_fit/1"
-MATERIAL_SCHEMA = "stepedge.material_fit/1"
+MATERIAL_SCHEMA = "stepedge.material_fit/2"
 
 
 def _num(v: float) -> float | None:
@@ -136,6 +136,7 @@ def _fit_to_dict(f: ChannelFit) -> dict[str, Any]:
 def _fit_from_dict(d: Mapping[str, Any]) -> ChannelFit:
     fl = dict(d["flatness"])
     fl["neighbour_ratios"] = tuple(tuple(r) for r in fl["neighbour_ratios"])
+    fl["resolving_thicknesses_mm"] = tuple(float(t) for t in fl["resolving_thicknesses_mm"])
     return ChannelFit(
         material=d["material"],
         channel=d["channel"],

@@ -356,7 +356,9 @@ UNCERTAINTY_TEXT = {
 #: What each status reason means for a user of the numbers.
 STATUS_TEXT = {
     "flat_mu": "the data cannot tell mu from its neighbours (the interval reaches mu times or over "
-    "fit.flat.mu_factor); a thinner sample resolves an absorbing channel (suggested_thickness_mm)",
+    "fit.flat.mu_factor); a thinner sample resolves an absorbing channel: suggested_thickness_mm is the one to "
+    "print, from the set of the dictionary's thicknesses the sample plan would choose for this record "
+    "(empty: no set of them resolves it; add thinner records, or fit a colour chart)",
     "flat_coalbedo": "the absorption mu_a = mu (1 - alpha) is not determined (the 1 - alpha interval reaches "
     "fit.flat.coalbedo_factor); use the interval, or measure a thicker sample",
     "interval_at_grid_edge": "the consistent region reaches the dictionary's edge: the truth may lie beyond "

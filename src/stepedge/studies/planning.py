@@ -14,10 +14,12 @@ neighbour (mu times and over ``mu_factor``, 1 - alpha times and over ``coalbedo_
 distance that the camera's noise (combined with the records' Monte Carlo stderr) produces on the record;
 an axis is flat when a neighbour on it has ``r < noise_factor``, and the point is discriminable when no
 axis of ``fit.flat.axes`` is flat: exactly :func:`stepedge.fit.flatness.assess_flatness` with the planned
-noise as the measurement's sd and gamma 1. The plan evaluates every set of two up to
-``planning.max_thicknesses`` of the candidate thicknesses and recommends the one that makes the most
-expected points discriminable (all of them when it can), then the smaller set, then the larger worst
-ratio.
+noise as the measurement's sd and gamma 1 (the terms are :func:`stepedge.fit.flatness.flatness_terms`).
+The plan evaluates every set of two up to ``planning.max_thicknesses`` of the candidate thicknesses and
+recommends the one that makes the most expected points discriminable (all of them when it can), then
+the smaller set, then the larger worst ratio. A point it leaves flat gets the set it would recommend for
+that point alone (:func:`stepedge.fit.flatness.resolving_set`), the same choice the fit reports for a
+flagged channel over the dictionary's thicknesses (``suggested_thickness_mm``).
 
 The records come from a small dictionary rendered for the plan (:func:`planning_grid`: geometric in mu
 with ratio ``mu_factor`` and in 1 - alpha with ratio ``coalbedo_factor`` around the centre of each
@@ -30,15 +32,22 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from stepedge.config import Config, ExpectedRange, FlatnessSettings, PlanningNoise, PlanningSettings, band_names
-from stepedge.fit.distance import noise_distance
-from stepedge.fit.flatness import separation
+from stepedge.fit.flatness import (
+    MIN_SET_SIZE,
+    PointTerms,
+    axis_ratios,
+    flatness_terms,
+    is_discriminable,
+    judged_ratio,
+    resolving_set,
+)
 from stepedge.fit.measurement import MeasurementResult
 from stepedge.fit.search import PreparedDictionary, prepare_dictionary
 from stepedge.render.dictionary import n_shards, render_shard
@@ -77,22 +86,6 @@ class PlanTarget:
     channel: str
     mu_per_mm: tuple[float, float]
     alpha: tuple[float, float]
-
-
-@dataclass(frozen=True, eq=False)
-class PointTerms:
-    """The flatness terms of one expected medium (a record) on one channel, at every thickness of the
-    prepared dictionary: ``separation`` (n_probe, n_t) the Eq. 2 distance to each probed neighbour
-    (its axis in ``axes``), ``noise`` (n_t,) the expected Eq. 2 noise distance."""
-
-    target: str
-    channel: str
-    record: int
-    mu_per_mm: float
-    alpha: float
-    axes: tuple[str, ...]
-    separation: np.ndarray
-    noise: np.ndarray
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -291,54 +284,11 @@ def point_terms(
     lambda_: float,
     target: str = "",
 ) -> PointTerms:
-    """The flatness terms of one record on one channel at every dictionary thickness: the separations and
-    noise distance of :func:`stepedge.fit.flatness.assess_flatness`, towards :func:`plan_neighbours`."""
-    c = channel_index
-    t_all = np.arange(prepared.t_mm.size)
-    best = prepared.profiles[t_all, c, record]
-    se = prepared.stderr[t_all, c, record].astype(np.float64) if prepared.stderr is not None else np.zeros_like(best)
-    delta = noise_distance(
-        best, np.sqrt(noise_sd(best, noise) ** 2 + se**2), lambda_=lambda_, gradient=prepared.gradient
-    )
+    """The flatness terms of one record on one channel at every dictionary thickness
+    (:func:`stepedge.fit.flatness.flatness_terms`) at the planned noise, towards :func:`plan_neighbours`."""
+    best = prepared.profiles[:, channel_index, record]
     probes = plan_neighbours(prepared, record, flat)
-    sep = (
-        np.stack([separation(prepared, c, t_all, record, n, lambda_) for _, n in probes])
-        if probes
-        else np.zeros((0, t_all.size))
-    )
-    m = prepared.medium(record)
-    return PointTerms(
-        target=target,
-        channel=prepared.channel[c],
-        record=int(record),
-        mu_per_mm=m.mu_per_mm,
-        alpha=m.alpha,
-        axes=tuple(a for a, _ in probes),
-        separation=sep,
-        noise=np.asarray(delta),
-    )
-
-
-def axis_ratios(terms: PointTerms, t_idx: Sequence[int]) -> dict[str, float]:
-    """Per probed axis, the smallest ratio ``sum_t s_t / sum_t delta_t`` over its neighbours on ``t_idx``."""
-    t = np.asarray(t_idx, dtype=int)
-    delta = float(terms.noise[t].sum())
-    out: dict[str, float] = {}
-    for axis, s in zip(terms.axes, terms.separation):
-        r = float(s[t].sum() / delta) if delta > 0 else math.inf
-        out[axis] = min(out.get(axis, math.inf), r)
-    return out
-
-
-def _judged(ratios: Mapping[str, float], flat: FlatnessSettings) -> float:
-    """The ratio on the worst judged axis (inf when no judged axis has a neighbour)."""
-    return min((ratios[a] for a in flat.axes if a in ratios), default=math.inf)
-
-
-def is_discriminable(terms: PointTerms, t_idx: Sequence[int], flat: FlatnessSettings) -> bool:
-    """No axis of ``flat.axes`` is flat on ``t_idx`` (every neighbour at least ``noise_factor`` noise
-    distances away): the fit would not flag the channel for flatness."""
-    return _judged(axis_ratios(terms, t_idx), flat) >= flat.noise_factor
+    return flatness_terms(prepared, record, channel_index, noise_sd(best, noise), probes, lambda_, target)
 
 
 def thickness_indices(
@@ -376,7 +326,7 @@ def _outcome(
     per: dict[str, list[int]] = {}
     n_disc, worst = 0, math.inf
     for p in points:
-        r = _judged(axis_ratios(p, t_idx), flat)
+        r = judged_ratio(axis_ratios(p, t_idx), flat)
         ok = r >= flat.noise_factor
         n_disc += ok
         worst = min(worst, r)
@@ -392,16 +342,105 @@ def _outcome(
     )
 
 
-def point_way(p: PointTerms, sets: Sequence[SetOutcome], t_of: Mapping[float, int], flat: FlatnessSettings) -> str:
-    """What makes a point the recommended set leaves flat discriminable: the smallest evaluated set of
-    candidate thicknesses that does (fewest samples, then thinnest), or, where none does (too absorbing
-    for every thickness that can be made: the paper's Cyan R, Magenta G, Yellow B), the colour chart
-    (``chart_sheet``; :mod:`stepedge.fit.chart`)."""
-    ways = [s.thicknesses_mm for s in sets if is_discriminable(p, [t_of[t] for t in s.thicknesses_mm], flat)]
-    if ways:
-        best = min(ways, key=lambda ts: (len(ts), sum(ts)))
-        return "samples at " + ", ".join(f"{t:g}" for t in best) + " mm"
+def point_way(resolving_mm: Sequence[float]) -> str:
+    """What makes a point the recommended set leaves flat discriminable, from its
+    :func:`stepedge.fit.flatness.resolving_set` over the candidates: that set (fewest samples, then the
+    widest margin: what the plan would recommend for that point alone), or, where none is (too
+    absorbing for every thickness that can be made: the paper's Cyan R, Magenta G, Yellow B), the
+    colour chart (``chart_sheet``; :mod:`stepedge.fit.chart`)."""
+    if resolving_mm:
+        return "samples at " + ", ".join(f"{t:g}" for t in resolving_mm) + " mm"
     return "colour chart (chart_sheet): no set of the candidate thicknesses resolves it"
+
+
+def _points(
+    prepared: PreparedDictionary, targets: Sequence[PlanTarget], ig: int, terms: Callable[[int, int], PointTerms]
+) -> list[PointTerms]:
+    """The expected points: every record of each target's ranges (:func:`_target_records`) on its channel."""
+    channels = list(prepared.channel)
+    points: list[PointTerms] = []
+    for tg in targets:
+        if tg.channel not in channels:
+            raise ValueError(
+                f"planning: target {tg.label!r} is on channel {tg.channel!r}, not one of the dictionary's {channels}"
+            )
+        c = channels.index(tg.channel)
+        points += [dataclasses.replace(terms(int(r), c), target=tg.label) for r in _target_records(prepared, tg, ig)]
+    return points
+
+
+def _contributions(
+    points: Sequence[PointTerms], best: SetOutcome, t_of: Mapping[float, int], flat: FlatnessSettings
+) -> tuple[Contribution, ...]:
+    """What each thickness of the recommended set adds: the set without it, and the thickness alone."""
+    out = []
+    for t in best.thicknesses_mm:
+        rest = [u for u in best.thicknesses_mm if u != t]
+        without = _outcome(points, [t_of[u] for u in rest], rest, flat)
+        alone = _outcome(points, [t_of[t]], [t], flat)
+        out.append(
+            Contribution(
+                thickness_mm=t, without=without, alone=alone, adds_points=best.n_discriminable - without.n_discriminable
+            )
+        )
+    return tuple(out)
+
+
+def _point_rows(
+    prepared: PreparedDictionary,
+    points: Sequence[PointTerms],
+    best: SetOutcome,
+    t_of: Mapping[float, int],
+    flat: FlatnessSettings,
+    max_thicknesses: int,
+) -> tuple[Mapping[str, Any], ...]:
+    """Every expected point at the recommended set: its ratios, whether it is discriminable there and,
+    where not, the smallest set of the candidates that is (``resolving_thicknesses_mm``) and the way."""
+    best_idx = [t_of[t] for t in best.thicknesses_mm]
+    rows = []
+    for p in points:
+        ratios = axis_ratios(p, best_idx)
+        discriminable = judged_ratio(ratios, flat) >= flat.noise_factor
+        resolving = () if discriminable else resolving_set(p, prepared.t_mm, list(t_of.values()), flat, max_thicknesses)
+        rows.append(
+            {
+                "target": p.target,
+                "channel": p.channel,
+                "mu_per_mm": p.mu_per_mm,
+                "alpha": p.alpha,
+                "ratio": ratios,
+                "discriminable": discriminable,
+                "resolving_thicknesses_mm": list(resolving),
+                "way": "" if discriminable else point_way(resolving),
+            }
+        )
+    return tuple(rows)
+
+
+def _maps(
+    prepared: PreparedDictionary,
+    used: Sequence[int],
+    ig: int,
+    t_of: Mapping[float, int],
+    best: SetOutcome,
+    flat: FlatnessSettings,
+    terms: Callable[[int, int], PointTerms],
+) -> tuple[np.ndarray, np.ndarray]:
+    """The figure's maps over every record at ``g[ig]``, the worst of the ``used`` channels: the judged
+    ratio of each candidate thickness alone (n_candidate, n_mu, n_alpha) and of the recommended set."""
+    n_mu, n_a = prepared.mu_per_mm.size, prepared.alpha.size
+    maps = np.full((len(t_of), n_mu, n_a), np.inf)
+    rec_map = np.full((n_mu, n_a), np.inf)
+    best_idx = [t_of[t] for t in best.thicknesses_mm]
+    for im in range(n_mu):
+        for ia in range(n_a):
+            rec = int(np.ravel_multi_index((ig, im, ia), prepared.grid_shape))
+            for c in used:
+                pt = terms(rec, c)
+                for j, ti in enumerate(t_of.values()):
+                    maps[j, im, ia] = min(maps[j, im, ia], judged_ratio(axis_ratios(pt, [ti]), flat))
+                rec_map[im, ia] = min(rec_map[im, ia], judged_ratio(axis_ratios(pt, best_idx), flat))
+    return maps, rec_map
 
 
 def plan_samples(
@@ -427,7 +466,6 @@ def plan_samples(
     cand = list(settings.thicknesses_mm)
     t_of = dict(zip(cand, thickness_indices(prepared, cand)))
     ig = int(np.argmin(np.abs(prepared.g - settings.g)))
-    channels = list(prepared.channel)
     cache: dict[tuple[int, int], PointTerms] = {}
 
     def terms(rec: int, c: int) -> PointTerms:
@@ -435,58 +473,15 @@ def plan_samples(
             cache[(rec, c)] = point_terms(prepared, rec, c, settings.noise, flat, lambda_)
         return cache[(rec, c)]
 
-    points: list[PointTerms] = []
-    for tg in targets:
-        if tg.channel not in channels:
-            raise ValueError(
-                f"planning: target {tg.label!r} is on channel {tg.channel!r}, not one of the dictionary's {channels}"
-            )
-        c = channels.index(tg.channel)
-        points += [dataclasses.replace(terms(int(r), c), target=tg.label) for r in _target_records(prepared, tg, ig)]
-    sets = []
-    for k in range(2, settings.max_thicknesses + 1):
-        for combo in itertools.combinations(cand, k):
-            sets.append(_outcome(points, [t_of[t] for t in combo], combo, flat))
+    points = _points(prepared, targets, ig, terms)
+    sets = [
+        _outcome(points, [t_of[t] for t in combo], combo, flat)
+        for k in range(MIN_SET_SIZE, settings.max_thicknesses + 1)
+        for combo in itertools.combinations(cand, k)
+    ]
     best = max(sets, key=lambda s: (s.n_discriminable, -len(s.thicknesses_mm), s.worst_ratio))
-    contributions = []
-    for t in best.thicknesses_mm:
-        rest = [u for u in best.thicknesses_mm if u != t]
-        without = _outcome(points, [t_of[u] for u in rest], rest, flat)
-        alone = _outcome(points, [t_of[t]], [t], flat)
-        contributions.append(
-            Contribution(
-                thickness_mm=t, without=without, alone=alone, adds_points=best.n_discriminable - without.n_discriminable
-            )
-        )
-    best_idx = [t_of[t] for t in best.thicknesses_mm]
-    point_rows = []
-    for p in points:
-        ratios = axis_ratios(p, best_idx)
-        discriminable = _judged(ratios, flat) >= flat.noise_factor
-        point_rows.append(
-            {
-                "target": p.target,
-                "channel": p.channel,
-                "mu_per_mm": p.mu_per_mm,
-                "alpha": p.alpha,
-                "ratio": ratios,
-                "discriminable": discriminable,
-                "way": "" if discriminable else point_way(p, sets, t_of, flat),
-            }
-        )
-    # the figure's maps: every record at g, on the worst of the targets' channels
-    used = sorted({channels.index(t.channel) for t in targets})
-    n_mu, n_a = prepared.mu_per_mm.size, prepared.alpha.size
-    maps = np.full((len(cand), n_mu, n_a), np.inf)
-    rec_map = np.full((n_mu, n_a), np.inf)
-    for im in range(n_mu):
-        for ia in range(n_a):
-            rec = int(np.ravel_multi_index((ig, im, ia), prepared.grid_shape))
-            for c in used:
-                pt = terms(rec, c)
-                for j, t in enumerate(cand):
-                    maps[j, im, ia] = min(maps[j, im, ia], _judged(axis_ratios(pt, [t_of[t]]), flat))
-                rec_map[im, ia] = min(rec_map[im, ia], _judged(axis_ratios(pt, best_idx), flat))
+    used = sorted({list(prepared.channel).index(t.channel) for t in targets})
+    maps, rec_map = _maps(prepared, used, ig, t_of, best, flat, terms)
     calibrations, note = calibration_priorities(advice, best.thicknesses_mm) if advice is not None else ((), "")
     return SamplePlan(
         targets=tuple(targets),
@@ -497,8 +492,8 @@ def plan_samples(
         records=records,
         sets=tuple(sets),
         recommended=best,
-        contributions=tuple(contributions),
-        points=tuple(point_rows),
+        contributions=_contributions(points, best, t_of, flat),
+        points=_point_rows(prepared, points, best, t_of, flat, settings.max_thicknesses),
         mu_axis=prepared.mu_per_mm.copy(),
         alpha_axis=prepared.alpha.copy(),
         maps=maps,
