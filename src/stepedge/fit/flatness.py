@@ -259,7 +259,8 @@ def assess_flatness(
         nb = prepared.medium(n)
         ratios.append((axis, nb.mu_per_mm, nb.alpha, float(s[t_idx].sum() / delta) if delta > 0 else math.inf))
     # an axis is flat when the minimum does not rise above the noise towards at least one neighbour
-    flat = {axis: any(r[3] < settings.noise_factor for r in ratios if r[0] == axis) for axis in ("mu", "coalbedo")}
+    per_axis = axis_ratios(terms, t_idx)
+    flat = {axis: per_axis.get(axis, math.inf) < settings.noise_factor for axis in ("mu", "coalbedo")}
     resolving = resolving_set(terms, prepared.t_mm, range(prepared.t_mm.size), settings, prepared.t_mm.size)
     own = {float(prepared.t_mm[i]) for i in t_idx}
     to_print = [t for t in resolving if not any(math.isclose(t, u, abs_tol=1e-9) for u in own)]
@@ -268,7 +269,7 @@ def assess_flatness(
         neighbour_ratios=tuple(ratios),
         mu_flat=bool(flat["mu"]),
         coalbedo_flat=bool(flat["coalbedo"]),
-        flagged=any(flat[axis] for axis in settings.axes),
+        flagged=not is_discriminable(terms, t_idx, settings),
         resolving_thicknesses_mm=resolving,
         suggested_thickness_mm=min(to_print) if to_print else None,
     )
