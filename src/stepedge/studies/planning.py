@@ -18,8 +18,8 @@ noise as the measurement's sd and gamma 1 (the terms are :func:`stepedge.fit.fla
 The plan evaluates every set of two up to ``planning.max_thicknesses`` of the candidate thicknesses and
 recommends the one that makes the most expected points discriminable (all of them when it can), then
 the smaller set, then the larger worst ratio. A point it leaves flat gets the set it would recommend for
-that point alone (:func:`stepedge.fit.flatness.resolving_set`), the same choice the fit reports for a
-flagged channel over the dictionary's thicknesses (``suggested_thickness_mm``).
+that point alone (:func:`stepedge.fit.flatness.resolving_set`), the same choice the fit reports for its
+fitted record over the dictionary's thicknesses (``suggested_thickness_mm``).
 
 The records come from a small dictionary rendered for the plan (:func:`planning_grid`: geometric in mu
 with ratio ``mu_factor`` and in 1 - alpha with ratio ``coalbedo_factor`` around the centre of each
