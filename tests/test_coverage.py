@@ -29,12 +29,14 @@ DATA = Path(__file__).resolve().parent / "data" / "coverage"
 #: The paper's noise: about 0.002 per pixel (its 250k samples per pixel), white.
 NOISE_SD = 0.002
 NOISE_SEED = 7
+#: The confidence of the coverage's binomial bound.
 CONFIDENCE = 0.95
 #: Pass when the Clopper-Pearson lower 95 % bound of each quantity's coverage is at least this.
 MIN_LOWER_BOUND = 0.90
 MIN_INTERVALS = 200
-#: The median relative half-width of mu_s' and mu_a on ``ok`` channels stays below these.
-MAX_HALF_WIDTH = {"mu_s_reduced_per_mm": 0.25, "mu_a_per_mm": 0.5}
+#: The median relative half-width of mu_s' and mu_a on ``ok`` channels stays below these (measured:
+#: 0.109 and 0.213).
+MAX_HALF_WIDTH = {"mu_s_reduced_per_mm": 0.15, "mu_a_per_mm": 0.3}
 QUANTITIES = ("mu_per_mm", "alpha", "g", "mu_a_per_mm", "mu_s_per_mm", "mu_s_reduced_per_mm")
 
 
@@ -145,7 +147,7 @@ def coverage_table(prepared, meas, draws) -> dict:
         q: {
             "covered": int(np.sum(h)),
             "total": len(h),
-            "lower_bound": clopper_pearson_lower(int(np.sum(h)), len(h)),
+            "lower_bound": clopper_pearson_lower(int(np.sum(h)), len(h), CONFIDENCE),
             "median_half_width_ok": float(np.median(widths[q])) if q in widths else None,
         }
         for q, h in hits.items()
@@ -261,8 +263,8 @@ def test_the_intervals_cover_the_truth(coverage_summary):
 @pytest.mark.slow
 def test_the_intervals_are_not_decorative(coverage_summary):
     """Most channels are ``ok``, and their intervals are narrow enough to be of use: the median relative
-    half-width of mu_s' and of mu_a on ``ok`` channels (measured: see docs/measurement.md)."""
-    assert coverage_summary["ok"] >= 0.5 * coverage_summary["channels"], coverage_summary["ok"]
+    half-width of mu_s' and of mu_a on ``ok`` channels (:data:`MAX_HALF_WIDTH`)."""
+    assert coverage_summary["ok"] >= 0.6 * coverage_summary["channels"], coverage_summary["ok"]  # measured: 165
     table = coverage_summary["table"]
     assert table["mu_s_reduced_per_mm"]["median_half_width_ok"] < MAX_HALF_WIDTH["mu_s_reduced_per_mm"]
     assert table["mu_a_per_mm"]["median_half_width_ok"] < MAX_HALF_WIDTH["mu_a_per_mm"]
