@@ -289,6 +289,11 @@ if __name__ == "__main__":
     meas, draws = measurements()
     print(f"dictionary: {seconds:.1f} CPU s")
     print_table(coverage_table(prepared, meas, draws))
+    if "--without-budget" in sys.argv:
+        import dataclasses
+
+        print("\nwithout the setup's budget (the records' derivatives):")
+        print_table(coverage_table(dataclasses.replace(prepared, derivatives=None), meas, draws))
     if "--without-spread" in sys.argv:
         measurement.dictionary_spread = lambda *args: 0.0
         print("\nwithout the dictionary's spread (stepedge.fit.chi2.dictionary_spread):")
