@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -281,3 +283,45 @@ def test_measurement_from_frame():
     assert back.thickness_mm == m.thickness_mm
     np.testing.assert_array_equal(back.values, m.values)
     np.testing.assert_array_equal(back.stderr, m.stderr)
+
+
+#: Realisations of the chi-square test below (each: three channels, two thicknesses).
+CHI2_REALISATIONS = 8
+#: Standard errors the mean chi-square per degree of freedom may lie from 1.
+CHI2_K = 3.0
+
+
+def test_chi2_per_dof_is_one_on_data_that_follow_the_noise_model():
+    """On-grid truths with Gaussian noise of the sd the profiles carry, through the whole measurement:
+    the best fits' chi-square per degree of freedom averages 1 within CHI2_K standard errors (each
+    sqrt(2 / dof)); the same data with an sd 20 % too large (what a maximum of noise estimates does)
+    would fall outside, and poor_fit (p < 0.001) flags none of them."""
+    from stepedge.fit.measurement import poor_fit_p_value
+
+    d, p = small_prepared()
+    truths = [(3.0, 0.9, 0.4), (6.0, 0.98, 0.4), (2.0, 0.5, 0.4), (10.0, 0.995, 0.4)]
+    ratios, dofs, wide = [], [], []
+    for k in range(CHI2_REALISATIONS):
+        mu, alpha, g = truths[k % len(truths)]
+        meas = _noisy(d, mu, alpha, g, seed=100 + k)
+        for f in fit_measurements(p, [meas], _fixed(g)).constrained:
+            u = f.uncertainty
+            ratios.append(u.chi2_min / u.dof)
+            dofs.append(u.dof)
+            assert "poor_fit" not in f.status and poor_fit_p_value(u.chi2_min, u.dof) > 1e-3, f
+        over = dataclasses.replace(meas, stderr=1.2 * meas.stderr)
+        wide += [f.uncertainty.chi2_min / f.uncertainty.dof for f in fit_measurements(p, [over], _fixed(g)).constrained]
+    se = np.sqrt(np.mean(2.0 / np.asarray(dofs)) / len(ratios))
+    assert abs(np.mean(ratios) - 1.0) < CHI2_K * se, (np.mean(ratios), se)
+    assert abs(np.mean(wide) - 1.0) > CHI2_K * se, (np.mean(wide), se)
+
+
+def test_poor_fit_follows_the_chi2_distribution():
+    from scipy import stats
+
+    from stepedge.fit.measurement import poor_fit_p_value
+
+    assert poor_fit_p_value(400.0, 400) == pytest.approx(stats.chi2.sf(400.0, 400))
+    # at 400 degrees of freedom p = 0.001 lies near 1.23 times them, at 10 near 3
+    assert poor_fit_p_value(1.2 * 400, 400) > 1e-3 > poor_fit_p_value(1.26 * 400, 400)
+    assert poor_fit_p_value(2.9 * 10, 10) > 1e-3 > poor_fit_p_value(3.1 * 10, 10)

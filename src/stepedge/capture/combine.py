@@ -138,13 +138,15 @@ def combine_captures(
 ) -> CombinedProfile:
     """Mean of the captures of one sample, with the per-pixel noise of that mean.
 
-    The noise (``stderr``) is never zero: with two or more captures the between-capture variance
-    (ddof 1), smoothed over ``+-smoothing_px`` pixels (two captures give one degree of freedom per
-    pixel) and divided by the number of captures for ``sd="sem"`` (the standard error of the mean,
-    which is what is fitted; ``"std"`` keeps the spread); with one capture that capture's own standard
-    error along the edge. Either way it is never below the captures' own standard errors (over the
-    square root of their number). The fit's noise floor (the white noise estimated from the profile
-    itself, ``fit.interval.min_sigma``) is the fit's own (:func:`stepedge.fit.measurement.measurement_sigma`).
+    The noise (``stderr``) is one estimate, the captures' own: for ``sd="sem"`` (the default) the
+    standard error of their mean from each capture's own standard error (a raw capture's spread over
+    the crop's rows, hundreds of degrees of freedom per pixel; a profile file's ``_sd`` columns),
+    zero where the captures carry none (the fit then estimates the white noise from the combined
+    profile itself, :func:`stepedge.fit.measurement.measurement_sigma`). The spread between the
+    captures is checked against that noise before they are combined (:func:`check_capture_agreement`);
+    with two captures it has one degree of freedom per pixel, too few to be the noise a chi-square
+    is measured in. ``sd="std"`` takes the between-capture standard deviation instead (ddof 1,
+    smoothed over ``+-smoothing_px`` pixels), a conservative choice.
 
     Parameters
     ----------
@@ -160,14 +162,12 @@ def combine_captures(
     mean = stack.mean(axis=0)
     n = len(profiles)
     own = np.sqrt(np.mean(np.stack([p.stderr for p in profiles]) ** 2, axis=0) / n)
-    if n > 1:
-        var = _running_mean(stack.var(axis=0, ddof=1), smoothing_px)
-        s = np.sqrt(var / n) if sd == "sem" else np.sqrt(var)
-        kind = "between_captures_" + sd
+    if n > 1 and sd == "std":
+        s = np.sqrt(_running_mean(stack.var(axis=0, ddof=1), smoothing_px))
+        kind = "between_captures_std"
     else:
-        s = profiles[0].stderr
-        kind = "standard_error_single_capture"
-    s = np.maximum(s, own)
+        s = own
+        kind = "standard_error_of_mean" if n > 1 else "standard_error_single_capture"
     return CombinedProfile(
         thickness_mm=float(thickness_mm),
         x_mm=x,

@@ -66,7 +66,7 @@ class IntervalSettings(Section):
 
     SECTION: ClassVar[str] = "fit.interval"
     confidence: float
-    poor_fit_ratio: float
+    poor_fit_p: float
     min_sigma: float
 
 

@@ -20,8 +20,9 @@ similar media share, Eqs. 5-7) stay as narrow as the data make them.
 Status. Every channel gets ``ok`` or its reasons: ``flat_mu`` / ``flat_coalbedo`` (the interval at
 the refined g reaches the probed neighbours, mu times and over ``fit.flat.mu_factor``, 1 - alpha times and over
 ``fit.flat.coalbedo_factor``, on the axes of ``fit.flat.axes``), ``interval_at_grid_edge``,
-``gamma_at_bound`` (gamma on an end of its search range), ``poor_fit`` (chi-square above
-``fit.interval.poor_fit_ratio`` times its degrees of freedom) and ``captures_disagree`` (the profile
+``gamma_at_bound`` (gamma on an end of its search range), ``poor_fit`` (a chi-square this large or
+larger at the channel's degrees of freedom has a probability below ``fit.interval.poor_fit_p``,
+:func:`poor_fit_p_value`) and ``captures_disagree`` (the profile
 stage combined captures that disagreed beyond their noise, ``profile.capture_agreement.mode: warn``).
 """
 
@@ -32,6 +33,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import stats
 from threadpoolctl import threadpool_limits
 
 from stepedge.capture.profiles import Profiles
@@ -82,6 +84,7 @@ __all__ = [
     "measurement_result",
     "STATUS_REASONS",
     "measurement_sigma",
+    "poor_fit_p_value",
     "select_gamma",
     "G_MODES",
     "fit_global",
@@ -91,14 +94,27 @@ __all__ = [
 
 
 def measurement_sigma(meas: Profiles, prepared: PreparedDictionary, min_sigma: float) -> np.ndarray:
-    """The per-pixel noise sd of a measurement, shaped like its profiles, never zero: its own ``sd``
-    when given, else the noise estimated from each profile (the wavelet MAD of
-    :func:`stepedge.fit.distance.estimate_noise_sigma`), never below that estimate nor below ``min_sigma``."""
+    """The per-pixel noise sd of a measurement, shaped like its profiles: one estimate, its own ``sd``
+    when it has one (the profile stage's: the standard error of the captures' mean, or one capture's
+    own), else (no sd, or one that is zero all along a profile: a profile file without its ``_sd``
+    columns) the white noise estimated from each profile (the wavelet MAD of
+    :func:`stepedge.fit.distance.estimate_noise_sigma`); ``min_sigma`` only keeps it from zero.
+
+    Not the largest of several estimates: each is unbiased for the noise it sees, and their maximum
+    is biased upwards, which pulls every chi-square below its degrees of freedom and hides a poor fit."""
     p = np.asarray(meas.values, dtype=np.float64)
-    floor = np.maximum(estimate_noise_sigma(p, prepared.gradient.wavelet), min_sigma)[..., None]
+    est = np.broadcast_to(estimate_noise_sigma(p, prepared.gradient.wavelet)[..., None], p.shape)
     if meas.stderr is None:
-        return np.broadcast_to(floor, p.shape).copy()
-    return np.maximum(np.asarray(meas.stderr, dtype=np.float64), floor)
+        return np.maximum(est, min_sigma)
+    own = np.asarray(meas.stderr, dtype=np.float64)
+    none = ~np.any(own > 0, axis=-1, keepdims=True)  # a profile whose sd is all zero gives none
+    return np.maximum(np.where(none, est, own), min_sigma)
+
+
+def poor_fit_p_value(chi2_min: float, n_dof: int) -> float:
+    """The probability of a chi-square of ``chi2_min`` or more at ``n_dof`` degrees of freedom, were the
+    noise model right (the upper tail of the chi-square distribution, :func:`scipy.stats.chi2.sf`)."""
+    return float(stats.chi2.sf(chi2_min, max(int(n_dof), 1)))
 
 
 @dataclass
@@ -139,7 +155,7 @@ def _status(
         reasons.append("interval_at_grid_edge")
     if gamma_at_bound:
         reasons.append("gamma_at_bound")
-    if unc.birge > settings.interval.poor_fit_ratio:
+    if poor_fit_p_value(unc.chi2_min, unc.dof) < settings.interval.poor_fit_p:
         reasons.append("poor_fit")
     reasons += [r for r in extra if r not in reasons]
     return tuple(r for r in STATUS_REASONS if r in reasons) or ("ok",)

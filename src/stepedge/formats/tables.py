@@ -363,9 +363,9 @@ STATUS_TEXT = {
     "it; extend the grid",
     "gamma_at_bound": "gamma landed on an end of its search range (fit.gamma.min/max): widen the range or "
     "check the calibration",
-    "poor_fit": "the best fit is worse than the noise explains (chi-square over degrees of freedom above "
-    "fit.interval.poor_fit_ratio): setup, calibration or sample differ from the virtual setup; "
-    "the intervals are widened by the ratio's square root",
+    "poor_fit": "the best fit is worse than the noise explains (a chi-square this large has a probability "
+    "below fit.interval.poor_fit_p at its degrees of freedom): setup, calibration or sample differ from "
+    "the virtual setup; the intervals are widened by the square root of chi-square over degrees of freedom",
     "captures_disagree": "the captures of a sample disagree beyond their noise",
     "from_chart": "the step edge alone left mu flat: the value and its intervals come from the colour chart's "
     "patches fitted together with the step edge (chart_sheet; the paper's Sect. 6), at the step edge's g",
