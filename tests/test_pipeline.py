@@ -158,8 +158,9 @@ def test_user_given_profiles_go_through_the_same_stage(tmp_path):
     frame = pd.read_csv(out)
     assert sorted(frame["thickness_mm"].unique()) == [0.5, 1.0]
     assert len(frame) == 2 * 200
-    # the standard error of the mean of the two captures (the profiles are noise-free otherwise)
-    assert np.allclose(frame["B_sd"], np.std([0.001, 0.002], ddof=1) / np.sqrt(2), atol=1e-6)
+    # profile files without _sd columns carry no noise of their own: none is written (the fit estimates
+    # it from the combined profile); the captures' spread is checked against the noise, not taken as it
+    assert (frame[[f"{c}_sd" for c in "RGB"]].to_numpy() == 0).all()
     # a duplicate row in the sheet stops the stage, naming the row, and writes nothing
     sheet.write_text(sheet.read_text() + rows[0] + "\n")
     out2 = tmp_path / "out2" / "profiles.csv"
