@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from stepedge.capture.line_spread import RESAMPLING_VARIANCE_PX2, profile_line_spread_mm
-from stepedge.config import CalibrationSettings, FitSettings
+from stepedge.capture.edge import crop_size_px
+from stepedge.capture.line_spread import RESAMPLING_VARIANCE_PX2, binning_variance_mm2, profile_line_spread_mm
+from stepedge.capture.profile import area_resample
+from stepedge.config import CalibrationSettings, FitSettings, RecordGeometry
 from stepedge.fit.blur import choose_blur
 from stepedge.formats import calibration_json as cj
 from stepedge.formats.sheets import load_calibration_sheet
@@ -79,6 +81,27 @@ def test_the_resampling_variance_is_what_interpolation_adds(order):
     s, se = profile_line_spread_mm(0.02, 0.001, 50.0, order)
     assert s == pytest.approx(np.hypot(0.02, 0.05 * np.sqrt(RESAMPLING_VARIANCE_PX2.get(order, 0.0))))
     assert se == pytest.approx(0.001 * 0.02 / s)
+
+
+@pytest.mark.parametrize("pitch_um", [50.0, 40.0, 25.0])
+def test_the_binning_variance_is_what_the_profile_stage_adds(pitch_um):
+    """A Gaussian line spread at the edge, sampled where the profile stage's crop samples lie (whole
+    pitches from the edge, crop_size_px) and binned by its area_resample into the record's pixels:
+    its variance about the edge, over the record's pixel centres, grows by binning_variance_mm2
+    (1/4 px^2 with the record's pixel as wide as the photograph's)."""
+    record = RecordGeometry(pixels=200, width_mm=10.0, height_mm=10.0)
+    p_mm = pitch_um / 1000.0
+    n = crop_size_px((record.width_mm, record.height_mm), pitch_um)[0]
+    u_mm = (np.arange(n) - (n - 1) / 2) * p_mm
+    sigma_mm = 0.3  # several of the grids' common periods: the phases average out
+    binned = area_resample(u_mm, np.exp(-0.5 * (u_mm / sigma_mm) ** 2), record.edges_mm())
+    x = record.x_mm()
+    extra = np.sum(x**2 * binned) / binned.sum() - sigma_mm**2
+    assert extra == pytest.approx(binning_variance_mm2(pitch_um, record), rel=0.02, abs=1e-8)
+    if pitch_um == 50.0:
+        assert binning_variance_mm2(pitch_um, record) == pytest.approx(0.25 * p_mm**2)
+    s, _ = profile_line_spread_mm(0.02, 0.001, pitch_um, 1, record)
+    assert s == pytest.approx(np.sqrt(0.02**2 + p_mm**2 / 6 + binning_variance_mm2(pitch_um, record)))
 
 
 def test_measured_mode_takes_the_measurement_or_is_off():

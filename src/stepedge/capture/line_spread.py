@@ -27,8 +27,16 @@ the rectified edge's grid (:func:`stepedge.capture.edge.rectify_crop`, spline or
 averaged over the crop's rows. Interpolation at phase f with a kernel that reproduces polynomials up to
 degree n adds the kernel's second moment: f (1 - f) for linear interpolation (1/6 px^2 averaged over
 f), the phase's shift squared for nearest-neighbour (1/12 px^2), none for splines of order 2 and
-above (they reproduce quadratics). :func:`profile_line_spread_mm` adds it in quadrature; the binning
-into record pixels is the records' own and adds nothing.
+above (they reproduce quadratics). The profile stage then bins the resampled samples, which lie at
+whole pixels from the edge (:func:`stepedge.capture.edge.crop_size_px` is odd), area-weighted into the
+record's pixels (:func:`stepedge.capture.profile.area_resample`), whose centres lie half a record pixel
+from the edge: with the record's pixel as wide as the photograph's, each record pixel is the mean of
+the two samples half a pixel either side of its centre, which adds 1/4 px^2 (:func:`binning_variance_mm2`:
+the binning kernel's second moment about each record pixel's centre, averaged over the record).
+:func:`profile_line_spread_mm` adds both in quadrature. The records' own pixel average is not taken
+off: the fit blurs a record by a Gaussian sampled at its pixel centres (:mod:`stepedge.fit.blur`),
+which for a record that steps at a pixel boundary (the sharp edges the line spread matters for)
+leaves out about the same.
 """
 
 from __future__ import annotations
@@ -40,8 +48,15 @@ import numpy as np
 from scipy import ndimage, optimize, signal, special
 
 from stepedge.capture.pixel_pitch import PitchEstimate, luminance
+from stepedge.config import RecordGeometry
 
-__all__ = ["LineSpread", "measure_line_spread", "profile_line_spread_mm", "RESAMPLING_VARIANCE_PX2"]
+__all__ = [
+    "LineSpread",
+    "measure_line_spread",
+    "profile_line_spread_mm",
+    "binning_variance_mm2",
+    "RESAMPLING_VARIANCE_PX2",
+]
 
 #: Fewest edge segments a line spread is measured from (its standard error needs a scatter).
 MIN_SEGMENTS = 3
@@ -190,12 +205,38 @@ def measure_line_spread(
     )
 
 
+def binning_variance_mm2(pixel_pitch_um: float, record: RecordGeometry) -> float:
+    """The variance (mm^2) the profile stage's binning adds: the resampled samples, at whole multiples
+    of ``pixel_pitch_um`` from the edge, each covering one pitch, averaged area-weighted into the
+    record's pixels (:func:`stepedge.capture.profile.area_resample`); the second moment of each record
+    pixel's weights about its centre, averaged over the record's pixels (module docstring)."""
+    p_mm = pixel_pitch_um / 1000.0
+    edges = record.edges_mm()
+    centres = record.x_mm()
+    k = np.arange(np.floor(edges[0] / p_mm) - 1, np.ceil(edges[-1] / p_mm) + 2)
+    u = k * p_mm
+    overlap = np.clip(
+        np.minimum(edges[1:, None], u[None, :] + p_mm / 2) - np.maximum(edges[:-1, None], u[None, :] - p_mm / 2),
+        0.0,
+        None,
+    )
+    weights = overlap / overlap.sum(axis=1, keepdims=True)
+    return float(np.mean((weights * (u[None, :] - centres[:, None]) ** 2).sum(axis=1)))
+
+
 def profile_line_spread_mm(
-    camera_sigma_mm: float, camera_sigma_mm_stderr: float, pixel_pitch_um: float, interpolation_order: int
+    camera_sigma_mm: float,
+    camera_sigma_mm_stderr: float,
+    pixel_pitch_um: float,
+    interpolation_order: int,
+    record: RecordGeometry | None = None,
 ) -> tuple[float, float]:
     """The line spread of a profile, (sd in mm, its standard error): the camera's, measured on the
-    reflector, with the profile's resampling of spline order ``interpolation_order`` in quadrature
-    (:data:`RESAMPLING_VARIANCE_PX2`)."""
+    reflector, with the profile's resampling of spline order ``interpolation_order``
+    (:data:`RESAMPLING_VARIANCE_PX2`) and, given the ``record`` it is binned into, the binning
+    (:func:`binning_variance_mm2`) in quadrature."""
     extra_mm2 = RESAMPLING_VARIANCE_PX2.get(int(interpolation_order), 0.0) * (pixel_pitch_um / 1000.0) ** 2
+    if record is not None:
+        extra_mm2 += binning_variance_mm2(pixel_pitch_um, record)
     sigma = float(np.sqrt(camera_sigma_mm**2 + extra_mm2))
     return sigma, float(camera_sigma_mm_stderr * camera_sigma_mm / sigma) if sigma > 0 else 0.0

@@ -146,9 +146,11 @@ def fit_global_stage(rule: Rule) -> None:
     prepared = prepare(config, d, calibration_json=rule.path("calibration"))
     line_spread = rule.path("line_spread")
     measured = None
-    if line_spread:  # the camera's, with the profile stage's resampling (stepedge.capture.line_spread)
+    if line_spread:  # the camera's, with the profile stage's resampling and binning (stepedge.capture.line_spread)
         camera_mm, camera_se, pitch_um = line_spread_sigma_mm(read_calibration_json(line_spread), str(line_spread))
-        measured = profile_line_spread_mm(camera_mm, camera_se, pitch_um, config.profile.interpolation_order)
+        measured = profile_line_spread_mm(
+            camera_mm, camera_se, pitch_um, config.profile.interpolation_order, config.setup.record
+        )
     blur = choose_blur(prepared, measurements, config.fit, measured)
     if blur.sigma_mm > 0:
         prepared = prepare(config, d, blur.sigma_mm, rule.path("calibration"))
