@@ -73,6 +73,8 @@ def main() -> int:
     if tmp.exists():
         shutil.rmtree(tmp)
     manifest = write_demo_dataset(tmp, config, materials, truth, spec, truth_render)
+    if (out / "chart").exists():  # the colour chart is scripts/make_demo_chart.py's: kept
+        (out / "chart").rename(tmp / "chart")
     if out.exists():
         shutil.rmtree(out)
     tmp.rename(out)

@@ -155,8 +155,30 @@ def read_truth_profiles(path: str | Path) -> dict[tuple[str, float], np.ndarray]
     return out
 
 
-def _interp(x_mm: np.ndarray, values: np.ndarray):
-    return lambda d: np.interp(d, x_mm, values, left=values[0], right=values[-1])
+def continuous_profile(x_mm: np.ndarray, values: np.ndarray):
+    """The continuous profile a record is the pixel average of, as a function of the distance from the
+    edge (mm): the derivative of the cubic spline through the record's running integral at its pixel
+    edges (an area-preserving spline), so that its mean over every record pixel is the record's value;
+    beyond the record the end values are held.
+
+    The fit compares a profile with the record blurred by the line spread alone (the camera's and the
+    profile stage's, :func:`stepedge.capture.line_spread.profile_line_spread_mm`), so a capture that
+    follows that model photographs the continuous radiance the record averages, not the record
+    itself: interpolating the record linearly onto the photosites would add f (1 - f) px^2 at phase f
+    (1/6 px^2 on average), a blur no camera has. The camera adds its own: the photosites' aperture
+    (:func:`stepedge.capture.synthetic.slab_scene` averages each photosite's area) and the defocus
+    (:class:`stepedge.capture.synthetic.CameraModel`).
+    """
+    from scipy.interpolate import CubicSpline
+
+    x = np.asarray(x_mm, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    dx = float(np.mean(np.diff(x)))
+    edges = np.concatenate([[x[0] - dx / 2], x + dx / 2])
+    density = CubicSpline(edges, np.concatenate([[0.0], np.cumsum(v * dx)])).derivative()
+    return lambda d: np.where(
+        d < edges[0], v[0], np.where(d > edges[-1], v[-1], density(np.clip(d, edges[0], edges[-1])))
+    )
 
 
 def write_demo_dataset(
@@ -186,7 +208,7 @@ def write_demo_dataset(
     for m in materials:
         for t in spec.thicknesses_mm:
             prof = truth[(m.name, t)]
-            fns = [_interp(x_mm, prof[c]) for c in range(3)]
+            fns = [continuous_profile(x_mm, prof[c]) for c in range(3)]
             for k, angle in enumerate(spec.edge_angles_deg):
                 edge = EdgeGeometry(cols / 2 + 0.37 + 0.5 * k, rows / 2, angle)
                 shift = spec.capture_shift_px * (1 if k else -1) * 0.5
