@@ -37,8 +37,6 @@ fit:
   # the demo's captures are made at gamma = 1 exactly; the paper's range [0.8, 1] (Sect. 4.2) would put
   # it on the range's end, and every channel's status would say gamma_at_bound
   gamma: {max: 1.05}
-  # the demo's slab captures are made from records averaged over their pixels and then interpolated onto
-  # the photosites, which blurs them by more than the camera's line spread that the calibration measures on
-  # the bare reflector; until the demo generator renders continuous profiles, the demo chooses its blur
-  # (the default, measured, takes the calibration's)
-  blur: {mode: search}
+  # the line spread the calibration measures on the bare reflector (the default): the demo's captures
+  # photograph the continuous profiles their records average
+  blur: {mode: measured}
