@@ -225,9 +225,10 @@ def test_table1_matches_the_paper(demo_run):
 
 @pytest.mark.slow
 def test_the_line_spread_is_the_one_between_truth_and_profiles(demo_run):
-    """The camera's line spread the fit chose (fit.blur: search) is the Gaussian that best maps the
-    records the captures were made from onto the extracted profiles, fitted here independently at the
-    channels with sharp edges (least squares within half a millimetre of the edge)."""
+    """The line spread the fit used (fit.blur: measured, the calibration's with the profile stage's
+    resampling and binning) is the Gaussian that best maps the records the captures were made from
+    onto the extracted profiles, fitted here independently at the channels with sharp edges (least
+    squares within half a millimetre of the edge)."""
     from scipy.ndimage import gaussian_filter1d
 
     from stepedge.formats.results_json import read_results_json

@@ -2,7 +2,8 @@
 
 For each material and channel of the paper's Table 1 (``table1-vero.csv``, g = 0.4), the truth
 profile is a record of the virtual setup at that (mu, alpha, g) and each sample thickness, rendered
-with the fast renderer (an independent seed and more paths than the dictionary). A camera model
+with the fast renderer (an independent seed and more paths than the dictionary). The slab's scene is
+the continuous profile the record is the pixel average of (:func:`continuous_profile`). A camera model
 (:mod:`stepedge.capture.synthetic`: RGGB Bayer mosaic, black and white level, Poisson shot and Gaussian read
 noise, vignetting, slight defocus) photographs the slab lying on the step-edge reflector with a
 small rotation of the edge, twice per sample with the stack shifted in between; the calibration
@@ -36,7 +37,15 @@ from stepedge.config import DEFAULT_BANDS, Config
 from stepedge.render.fastpath import FastRenderer
 from stepedge.seeds import set_seed
 
-__all__ = ["DemoSpec", "Material", "read_table1", "read_truth_profiles", "truth_profiles", "write_demo_dataset"]
+__all__ = [
+    "DemoSpec",
+    "Material",
+    "continuous_profile",
+    "read_table1",
+    "read_truth_profiles",
+    "truth_profiles",
+    "write_demo_dataset",
+]
 
 
 @dataclass(frozen=True)
@@ -78,8 +87,10 @@ at the parameters of the paper's Table 1 (g = 0.4), so that the pipeline's resul
 against known truth. Nothing here is a real photograph.
 
 - `captures/<Material>_t<t>mm_<k>.dng`: two captures per sample (t = 0.5 and 1 mm), the stack shifted
-  between them, the edge slightly rotated. RGGB mosaic, black level 512, white level 16383, Poisson
-  shot noise, read noise, 3 % vignetting, slight defocus; {pitch} um per developed pixel.
+  between them, the edge slightly rotated; the slab photographed is the continuous profile whose
+  pixel averages are the truth profiles (an area-preserving cubic spline). RGGB mosaic, black level
+  512, white level 16383, Poisson shot noise, read noise, 3 % vignetting, slight defocus; {pitch} um
+  per developed pixel.
 - `calibration/colour_checker.dng`, `flat_field.dng`, `reflector.dng`: the calibration images
   (ColorChecker N Ohta reflectances through the Nikon 5100 sensitivities under D55; white paper;
   the bare checkerboard reflector with 3 mm squares).
