@@ -40,6 +40,7 @@ from stepedge.seeds import set_seed
 __all__ = [
     "DemoSpec",
     "Material",
+    "calibration_rng",
     "continuous_profile",
     "read_table1",
     "read_truth_profiles",
@@ -78,6 +79,21 @@ class DemoSpec:
         blur_sigma_px=0.8,
     )
     seed: int = 2021
+    #: The state of the seed's PCG64 generator that the calibration images' noise starts from: where the
+    #: demo's first captures (the records interpolated linearly onto the photosites) left it. Kept, so
+    #: that the calibration images, and the dictionary rendered with the reflector albedos measured on
+    #: them, stay what they were when the sample captures changed; the captures' noise is the seed's.
+    calibration_rng_state: int = 139004208454062420717502159351639894052
+
+
+def calibration_rng(spec: DemoSpec) -> np.random.Generator:
+    """The generator the calibration images' noise is drawn from: the seed's PCG64 at
+    ``spec.calibration_rng_state``."""
+    bits = np.random.PCG64(spec.seed)
+    state = bits.state
+    state["state"]["state"] = int(spec.calibration_rng_state)
+    bits.state = state
+    return np.random.Generator(bits)
 
 
 DEMO_README = """# The embedded demo data set
@@ -229,7 +245,8 @@ def write_demo_dataset(
                 capture_to_dng(out / name, scene, cam, rng)
                 sample_rows.append((m.name, t, k + 1, name))
     # the calibration images come from the same camera and framing as the captures (same image size:
-    # the flat field corrects them all)
+    # the flat field corrects them all), their noise from a generator of their own
+    rng = calibration_rng(spec)
     corners = default_checker_corners(spec.capture_shape_px)
     capture_to_dng(
         out / "calibration/colour_checker.dng", colour_checker_scene(spec.capture_shape_px, corners), cam, rng
