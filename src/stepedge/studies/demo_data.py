@@ -2,7 +2,8 @@
 
 For each material and channel of the paper's Table 1 (``table1-vero.csv``, g = 0.4), the truth
 profile is a record of the virtual setup at that (mu, alpha, g) and each sample thickness, rendered
-with the fast renderer (an independent seed and more paths than the dictionary). A camera model
+with the fast renderer (an independent seed and more paths than the dictionary). The slab's scene is
+the continuous profile the record is the pixel average of (:func:`continuous_profile`). A camera model
 (:mod:`stepedge.capture.synthetic`: RGGB Bayer mosaic, black and white level, Poisson shot and Gaussian read
 noise, vignetting, slight defocus) photographs the slab lying on the step-edge reflector with a
 small rotation of the edge, twice per sample with the stack shifted in between; the calibration
@@ -36,7 +37,16 @@ from stepedge.config import DEFAULT_BANDS, Config
 from stepedge.render.fastpath import FastRenderer
 from stepedge.seeds import set_seed
 
-__all__ = ["DemoSpec", "Material", "read_table1", "read_truth_profiles", "truth_profiles", "write_demo_dataset"]
+__all__ = [
+    "DemoSpec",
+    "Material",
+    "calibration_rng",
+    "continuous_profile",
+    "read_table1",
+    "read_truth_profiles",
+    "truth_profiles",
+    "write_demo_dataset",
+]
 
 
 @dataclass(frozen=True)
@@ -69,6 +79,21 @@ class DemoSpec:
         blur_sigma_px=0.8,
     )
     seed: int = 2021
+    #: The state of the seed's PCG64 generator that the calibration images' noise starts from: where the
+    #: demo's first captures (the records interpolated linearly onto the photosites) left it. Kept, so
+    #: that the calibration images, and the dictionary rendered with the reflector albedos measured on
+    #: them, stay what they were when the sample captures changed; the captures' noise is the seed's.
+    calibration_rng_state: int = 139004208454062420717502159351639894052
+
+
+def calibration_rng(spec: DemoSpec) -> np.random.Generator:
+    """The generator the calibration images' noise is drawn from: the seed's PCG64 at
+    ``spec.calibration_rng_state``."""
+    bits = np.random.PCG64(spec.seed)
+    state = bits.state
+    state["state"]["state"] = int(spec.calibration_rng_state)
+    bits.state = state
+    return np.random.Generator(bits)
 
 
 DEMO_README = """# The embedded demo data set
@@ -78,8 +103,10 @@ at the parameters of the paper's Table 1 (g = 0.4), so that the pipeline's resul
 against known truth. Nothing here is a real photograph.
 
 - `captures/<Material>_t<t>mm_<k>.dng`: two captures per sample (t = 0.5 and 1 mm), the stack shifted
-  between them, the edge slightly rotated. RGGB mosaic, black level 512, white level 16383, Poisson
-  shot noise, read noise, 3 % vignetting, slight defocus; {pitch} um per developed pixel.
+  between them, the edge slightly rotated; the slab photographed is the continuous profile whose
+  pixel averages are the truth profiles (an area-preserving cubic spline). RGGB mosaic, black level
+  512, white level 16383, Poisson shot noise, read noise, 3 % vignetting, slight defocus; {pitch} um
+  per developed pixel.
 - `calibration/colour_checker.dng`, `flat_field.dng`, `reflector.dng`: the calibration images
   (ColorChecker N Ohta reflectances through the Nikon 5100 sensitivities under D55; white paper;
   the bare checkerboard reflector with 3 mm squares).
@@ -155,8 +182,30 @@ def read_truth_profiles(path: str | Path) -> dict[tuple[str, float], np.ndarray]
     return out
 
 
-def _interp(x_mm: np.ndarray, values: np.ndarray):
-    return lambda d: np.interp(d, x_mm, values, left=values[0], right=values[-1])
+def continuous_profile(x_mm: np.ndarray, values: np.ndarray):
+    """The continuous profile a record is the pixel average of, as a function of the distance from the
+    edge (mm): the derivative of the cubic spline through the record's running integral at its pixel
+    edges (an area-preserving spline), so that its mean over every record pixel is the record's value;
+    beyond the record the end values are held.
+
+    The fit compares a profile with the record blurred by the line spread alone (the camera's and the
+    profile stage's, :func:`stepedge.capture.line_spread.profile_line_spread_mm`), so a capture that
+    follows that model photographs the continuous radiance the record averages, not the record
+    itself: interpolating the record linearly onto the photosites would add f (1 - f) px^2 at phase f
+    (1/6 px^2 on average), a blur no camera has. The camera adds its own: the photosites' aperture
+    (:func:`stepedge.capture.synthetic.slab_scene` averages each photosite's area) and the defocus
+    (:class:`stepedge.capture.synthetic.CameraModel`).
+    """
+    from scipy.interpolate import CubicSpline
+
+    x = np.asarray(x_mm, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    dx = float(np.mean(np.diff(x)))
+    edges = np.concatenate([[x[0] - dx / 2], x + dx / 2])
+    density = CubicSpline(edges, np.concatenate([[0.0], np.cumsum(v * dx)])).derivative()
+    return lambda d: np.where(
+        d < edges[0], v[0], np.where(d > edges[-1], v[-1], density(np.clip(d, edges[0], edges[-1])))
+    )
 
 
 def write_demo_dataset(
@@ -186,7 +235,7 @@ def write_demo_dataset(
     for m in materials:
         for t in spec.thicknesses_mm:
             prof = truth[(m.name, t)]
-            fns = [_interp(x_mm, prof[c]) for c in range(3)]
+            fns = [continuous_profile(x_mm, prof[c]) for c in range(3)]
             for k, angle in enumerate(spec.edge_angles_deg):
                 edge = EdgeGeometry(cols / 2 + 0.37 + 0.5 * k, rows / 2, angle)
                 shift = spec.capture_shift_px * (1 if k else -1) * 0.5
@@ -196,7 +245,8 @@ def write_demo_dataset(
                 capture_to_dng(out / name, scene, cam, rng)
                 sample_rows.append((m.name, t, k + 1, name))
     # the calibration images come from the same camera and framing as the captures (same image size:
-    # the flat field corrects them all)
+    # the flat field corrects them all), their noise from a generator of their own
+    rng = calibration_rng(spec)
     corners = default_checker_corners(spec.capture_shape_px)
     capture_to_dng(
         out / "calibration/colour_checker.dng", colour_checker_scene(spec.capture_shape_px, corners), cam, rng
