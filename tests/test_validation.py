@@ -138,7 +138,7 @@ def validation_fit(tmp_path_factory):
         "setup": {"reflector": {"albedo_source": "config"}},
         "grid": {"t_mm": [0.5, 1.0], "g": [0.1, 0.3, 0.5, 0.7, 0.9], "mu_per_mm": PAPER_MU, "alpha": PAPER_ALPHA},
         "render": {"integrator": "fast", "paths_per_set": 16384, "passes": 8, "shard_size": 11, "seed": 5},
-        "fit": {"g": {"mode": "per_material"}},
+        "fit": {"g": {"mode": "per_material"}, "blur": {"mode": "search"}},
     }
     (work / "validation.yaml").write_text(yaml.safe_dump(config))
     res = subprocess.run(
