@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from scipy import sparse
@@ -214,13 +215,17 @@ def _records_chi2(
     pixel means and low-rank error coefficients (n, 3): three matrix-vector products. With ``budget``
     (a list ``[q, P]``, accumulated in place) the thickness's share of ``q = U^T D^-1 r`` (n, k) and
     ``P = U^T D^-1 U - U^T W U`` (n, k, k), ``D`` the thickness's own covariance (one more product per
-    column)."""
+    column; with it the products with the records are one, ``[W a, W 1, W U]``)."""
     gam = data.gamma
     w, a = data.weights[j], data.a[j]
     aw = a * w
-    sab = profiles @ aw
+    if budget is None:
+        sab, s1b = profiles @ aw, profiles @ w
+    else:
+        wu = data.weighted_budget[j]  # (k, px)
+        proj = profiles @ np.concatenate([aw[None], w[None], wu]).T  # (n, 2 + k)
+        sab, s1b, bwu = proj[:, 0], proj[:, 1], proj[:, 2:]  # b^T W a, b^T W 1, b^T W u
     sbb = squared @ w
-    s1b = profiles @ w
     w1 = float(w.sum())
     rwr = gam * gam * float(a @ aw) - 2.0 * gam * sab + sbb
     y0 = gam * float(aw.sum()) - s1b
@@ -229,8 +234,6 @@ def _records_chi2(
     m11 = sbb - 2.0 * means * s1b + means * means * w1
     v0, v01, v1 = error_cov[:, 0], error_cov[:, 1], error_cov[:, 2]
     if budget is not None:
-        wu = data.weighted_budget[j]  # (k, px)
-        bwu = profiles @ wu.T  # (n, k): b^T W u
         s1u = wu.sum(axis=1)  # (k,): row 0 of X = B^T W U, the same for every record
         x1 = bwu - means[:, None] * s1u  # (n, k): row 1 of X
         t00, t01, t11 = _sigma_kinv(w1, m01, m11, v0, v01, v1)  # Sigma (I + M Sigma)^-1, symmetric
@@ -367,6 +370,19 @@ def similar_theta(theta: np.ndarray, g_new: np.ndarray | float) -> np.ndarray:
     return np.stack([gn, np.log(mu), _logit(mu_s / mu)], axis=-1)
 
 
+class _Model(NamedTuple):
+    """The continuous model's records and weights at S points (:func:`_interpolation`): the cubic's
+    ``recs`` and ``w`` (S, kg, km, ka), the linear-in-g, bilinear-in-(mu, alpha) weights ``lin`` on the
+    same records, and the same linear interpolant compactly, its records ``lin_recs`` and weights
+    ``lin_w`` (S, 2, 2, 2) (one node on a single-valued axis)."""
+
+    recs: np.ndarray
+    w: np.ndarray
+    lin: np.ndarray
+    lin_recs: np.ndarray
+    lin_w: np.ndarray
+
+
 def _interpolation(prepared: PreparedDictionary, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Records and weights of the continuous model at points ``theta`` (S, 3), all (S, kg, km, ka).
 
@@ -380,6 +396,21 @@ def _interpolation(prepared: PreparedDictionary, theta: np.ndarray) -> tuple[np.
     is the similar medium of mu 2.2 at 0.7 and 6.6 at 0.9). Returns (records, cubic weights, the
     linear-in-g, bilinear-in-(mu, alpha) weights of the same interpolation): the difference of the two
     is the interpolation's error direction."""
+    model = _model(prepared, theta)
+    return model.recs, model.w, model.lin
+
+
+def _compact_linear(idx: np.ndarray, pos: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The nodes (..., 2) of a linear interpolation on stencils ``idx`` (..., k) and their weights
+    ``1 - f`` and ``f`` (one node of weight 1 on a single-node stencil)."""
+    if idx.shape[-1] == 1:
+        return idx, np.ones(idx.shape)
+    lo = np.take_along_axis(idx, pos[..., None], axis=-1)
+    return np.concatenate([lo, lo + 1], axis=-1), np.stack([1.0 - f, f], axis=-1)
+
+
+def _model(prepared: PreparedDictionary, theta: np.ndarray) -> _Model:
+    """:func:`_interpolation` with the linear interpolant also given compactly (:class:`_Model`)."""
     g_ax, lmu, lal = theta_axes(prepared)
     th = np.atleast_2d(np.asarray(theta, dtype=np.float64))
     s = th.shape[0]
@@ -410,96 +441,106 @@ def _interpolation(prepared: PreparedDictionary, theta: np.ndarray) -> tuple[np.
     la = _linear_rows(ka, a_pos, a_f).reshape(s, kg, ka)
     w = wg[:, :, None, None] * wm[:, :, :, None] * wa[:, :, None, :]
     lin = lg[:, :, None, None] * lm[:, :, :, None] * la[:, :, None, :]
+    m_idx, a_idx = m_idx.reshape(s, kg, km), a_idx.reshape(s, kg, ka)
     recs = np.ravel_multi_index(
         (
             np.broadcast_to(g_idx[:, :, None, None], w.shape),
-            np.broadcast_to(m_idx.reshape(s, kg, km)[:, :, :, None], w.shape),
-            np.broadcast_to(a_idx.reshape(s, kg, ka)[:, :, None, :], w.shape),
+            np.broadcast_to(m_idx[:, :, :, None], w.shape),
+            np.broadcast_to(a_idx[:, :, None, :], w.shape),
         ),
         prepared.grid_shape,
     )
-    return recs, w, lin
-
-
-def _woodbury_k(rwr: np.ndarray, y: np.ndarray, m: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """``rwr - y^T Sigma (I + M Sigma)^-1 y`` for a batch: y (S, k), M and Sigma (S, k, k)."""
-    k = y.shape[1]
-    z = np.linalg.solve(np.eye(k) + m @ sigma, y[..., None])[..., 0]
-    return rwr - np.einsum("si,sij,sj->s", y, sigma, z)
+    # the linear interpolant on its own nodes: the two g around the point, at each the two mu and alpha
+    gl, gw = _compact_linear(np.broadcast_to(np.arange(kg), (s, kg)), g_pos, g_f)  # stencil positions in g
+    at_g = (rows[:, None], gl)
+    ml, mw = _compact_linear(m_idx[at_g], m_pos.reshape(s, kg)[at_g], m_f.reshape(s, kg)[at_g])
+    al, aw = _compact_linear(a_idx[at_g], a_pos.reshape(s, kg)[at_g], a_f.reshape(s, kg)[at_g])
+    lin_w = gw[:, :, None, None] * mw[:, :, :, None] * aw[:, :, None, :]
+    lin_recs = np.ravel_multi_index(
+        (
+            np.broadcast_to(g_idx[at_g][:, :, None, None], lin_w.shape),
+            np.broadcast_to(ml[:, :, :, None], lin_w.shape),
+            np.broadcast_to(al[:, :, None, :], lin_w.shape),
+        ),
+        prepared.grid_shape,
+    )
+    return _Model(recs=recs, w=w, lin=lin, lin_recs=lin_recs, lin_w=lin_w)
 
 
 def _cov_factors(cov: np.ndarray) -> np.ndarray:
-    """Lower-triangular factors (n, 2, 2) of the coefficient covariances ``[var c0, cov, var c1]``."""
-    v0, v01, v1 = (np.asarray(cov[:, k], dtype=np.float64) for k in range(3))
+    """Lower-triangular factors of the coefficient covariances ``[var c0, cov, var c1]`` (..., 3): their
+    entries ``[a00, a10, a11]`` (..., 3), ``[[a00, 0], [a10, a11]]`` times its transpose the covariance."""
+    v0, v01, v1 = (np.asarray(cov[..., k], dtype=np.float64) for k in range(3))
     a00 = np.sqrt(np.maximum(v0, 0.0))
     with np.errstate(divide="ignore", invalid="ignore"):
         a10 = np.where(a00 > 0, v01 / np.where(a00 > 0, a00, 1.0), 0.0)
     a11 = np.sqrt(np.maximum(v1 - a10 * a10, 0.0))
-    out = np.zeros((cov.shape[0], 2, 2))
-    out[:, 0, 0], out[:, 1, 0], out[:, 1, 1] = a00, a10, a11
-    return out
+    return np.stack([a00, a10, a11], axis=-1)
 
 
 #: Points of the continuous model evaluated together (bounds the gathered records' memory).
 _CHUNK = 1024
 
 
-def _chi2_interpolated(
-    prepared: PreparedDictionary, data: ChannelData, recs: np.ndarray, w: np.ndarray, lin: np.ndarray
-) -> np.ndarray:
+def _chi2_interpolated(prepared: PreparedDictionary, data: ChannelData, model: _Model) -> np.ndarray:
     """The statistic of the interpolated records (:func:`_interpolation`), with their low-rank error
     propagated (a path set, every alpha of one (t, g, mu), shares its error; path sets are independent)
     and the interpolation's error ``e = b_cubic - b_linear`` as a third direction of unit variance (the
-    cubic's error is taken to be at most its difference to the lower order; zero at the records)."""
+    cubic's error is taken to be at most its difference to the lower order; zero at the records).
+    The cubic and the linear interpolant (on its own eight records) are one sparse product with each
+    thickness's records; the rest is 3 x 3 algebra per point and thickness, all thicknesses together."""
+    recs, w = model.recs, model.w
     s = recs.shape[0]
     c, gam = data.channel_index, data.gamma
     rf, wf = recs.reshape(s, -1), w.reshape(s, -1)
-    k = rf.shape[1]
-    # the cubic and the linear-minus-cubic weights as one sparse (2S, n_record) matrix
+    lr, lw = model.lin_recs.reshape(s, -1), model.lin_w.reshape(s, -1)
+    k, kl = rf.shape[1], lr.shape[1]
+    # the cubic's and the linear interpolant's weights as one sparse (2S, n_record) matrix
     mix = sparse.csr_matrix(
         (
-            np.concatenate([wf.ravel(), (wf - lin.reshape(s, -1)).ravel()]),
-            np.concatenate([rf.ravel(), rf.ravel()]),
-            np.arange(0, 2 * s * k + 1, k),
+            np.concatenate([wf.ravel(), lw.ravel()]),
+            np.concatenate([rf.ravel(), lr.ravel()]).astype(np.int32),
+            np.concatenate([np.arange(0, s * k, k), np.arange(s * k, s * (k + kl) + 1, kl)]).astype(np.int32),
         ),
         shape=(2 * s, prepared.n_record),
     )
-    total = np.zeros(s)
-    budget = _new_budget(data, s)
-    for j, ti in enumerate(data.t_idx):
-        wt, a = data.weights[j], data.a[j]
-        both = mix @ prepared.profiles[ti, c]
-        b, e = both[:s], both[s:]
-        basis = np.stack([np.ones_like(b), b - b.mean(axis=1, keepdims=True), e], axis=1)  # (S, 3, px)
-        res = gam * a - b
-        bw = basis * wt
-        m = bw @ basis.transpose(0, 2, 1)
-        y = (bw @ res[:, :, None])[..., 0]
-        rwr = (res * wt * res).sum(axis=1)
-        key = ("chol", int(ti))
-        if key not in data.cells:
-            data.cells[key] = _cov_factors(prepared.error_cov[ti, c])
-        fac = data.cells[key][recs]  # (S, kg, km, ka, 2, 2)
-        sigma = np.zeros((s, 3, 3))
-        mg = w[..., None, None] * fac
-        if prepared.error_sharing == "path_set":
-            mg = mg.sum(axis=3)  # (S, kg, km, 2, 2): one factor per path set
-        mg = mg.reshape(s, -1, 2, 2)
-        sigma[:, :2, :2] = (mg @ mg.transpose(0, 1, 3, 2)).sum(axis=1)
-        sigma[:, 2, 2] = 1.0
-        if budget is None:
-            total += _woodbury_k(rwr, y, m, sigma)
-            continue
-        # one solve for y and X = B^T W U: Sigma (I + M Sigma)^-1 [y, X]
-        x = bw @ data.budget[j].T  # (S, 3, k)
-        tz = sigma @ np.linalg.solve(np.eye(3) + m @ sigma, np.concatenate([y[..., None], x], axis=2))
-        ty, tx = tz[..., 0], tz[..., 1:]
-        total += rwr - (y * ty).sum(axis=1)
-        budget[0] = budget[0] + res @ data.weighted_budget[j].T - (tx * y[..., None]).sum(axis=1)
-        budget[1] = budget[1] - x.transpose(0, 2, 1) @ tx
-    if budget is not None:
-        total = total - _budget_correction(data, *budget)
-    return np.maximum(total, 0.0)
+    both = np.stack([mix @ prepared.profiles[ti, c] for ti in data.t_idx], axis=1)  # (2S, n_t, px)
+    b = both[:s]
+    n_t, n_px = data.a.shape
+    basis = np.empty((s, n_t, 3, n_px))  # B = [1, b - mean(b), e] per point and thickness
+    basis[:, :, 0] = 1.0
+    np.subtract(b, b.mean(axis=2, keepdims=True), out=basis[:, :, 1])
+    np.subtract(b, both[s:], out=basis[:, :, 2])  # e = b_cubic - b_linear
+    res = gam * data.a - b  # (S, n_t, px)
+    bw = basis * data.weights[:, None, :]
+    m = bw @ basis.transpose(0, 1, 3, 2)  # B^T W B (S, n_t, 3, 3)
+    y = (bw @ res[..., None])[..., 0]  # B^T W r (S, n_t, 3)
+    rwr = (res * data.weights * res).sum(axis=2)  # (S, n_t)
+    if "chol" not in data.cells:  # (n_record, n_t, 3)
+        data.cells["chol"] = _cov_factors(prepared.error_cov[data.t_idx, c].transpose(1, 0, 2))
+    mg = w[..., None, None] * data.cells["chol"][recs]  # (S, kg, km, ka, n_t, 3): [a00, a10, a11]
+    if prepared.error_sharing == "path_set":
+        mg = mg.sum(axis=3)  # one factor per path set
+    mg = mg.reshape(s, -1, n_t, 3)
+    gram = np.einsum("snti,sntj->stij", mg, mg)
+    sigma = np.zeros((s, n_t, 3, 3))  # the interpolated records' error covariance, e's unit variance
+    sigma[..., 0, 0] = gram[..., 0, 0]
+    sigma[..., 0, 1] = sigma[..., 1, 0] = gram[..., 0, 1]
+    sigma[..., 1, 1] = gram[..., 1, 1] + gram[..., 2, 2]
+    sigma[..., 2, 2] = 1.0
+    kmat = np.eye(3) + m @ sigma
+    if not data.has_budget:
+        z = np.linalg.solve(kmat, y[..., None])[..., 0]
+        chi = rwr - np.einsum("sti,stij,stj->st", y, sigma, z)
+        return np.maximum(chi.sum(axis=1), 0.0)
+    # one solve for y and X = B^T W U: Sigma (I + M Sigma)^-1 [y, X]
+    x = bw @ data.budget.transpose(0, 2, 1)[None]  # (S, n_t, 3, k)
+    tz = sigma @ np.linalg.solve(kmat, np.concatenate([y[..., None], x], axis=3))
+    ty, tx = tz[..., 0], tz[..., 1:]
+    total = (rwr - (y * ty).sum(axis=2)).sum(axis=1)
+    q = np.einsum("stp,tkp->sk", res, data.weighted_budget) - (tx * y[..., None]).sum(axis=(1, 2))
+    p = -(x.transpose(0, 1, 3, 2) @ tx).sum(axis=1)
+    return np.maximum(total - _budget_correction(data, q, p), 0.0)
 
 
 def quantity_values(theta: np.ndarray) -> dict[str, np.ndarray]:
@@ -541,7 +582,7 @@ def chi2_at(prepared: PreparedDictionary, data: ChannelData, theta: np.ndarray) 
     out = np.empty(th.shape[0])
     for k in range(0, th.shape[0], _CHUNK):
         part = th[k : k + _CHUNK]
-        out[k : k + _CHUNK] = _chi2_interpolated(prepared, data, *_interpolation(prepared, part))
+        out[k : k + _CHUNK] = _chi2_interpolated(prepared, data, _model(prepared, part))
     return out
 
 
