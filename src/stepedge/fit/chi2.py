@@ -32,6 +32,7 @@ accurate at a fraction of a grid step.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -309,10 +310,18 @@ def profiles_chi2(data: ChannelData, profiles: np.ndarray, error_cov: np.ndarray
     return np.maximum(total, 0.0)
 
 
+#: Each prepared dictionary's axes in theta (:func:`theta_axes`), computed once.
+_AXES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def theta_axes(prepared: PreparedDictionary) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    lg = np.log(prepared.mu_per_mm)
-    la = _logit(prepared.alpha)
-    return prepared.g.astype(np.float64), lg, la
+    """The grid's axes in theta: (g, log mu, logit alpha), read-only (computed once per dictionary)."""
+    if prepared not in _AXES:
+        axes = (prepared.g.astype(np.float64), np.log(prepared.mu_per_mm), _logit(prepared.alpha))
+        for ax in axes:
+            ax.setflags(write=False)
+        _AXES[prepared] = axes
+    return _AXES[prepared]
 
 
 def _logit(alpha: np.ndarray) -> np.ndarray:
@@ -378,7 +387,7 @@ class _Model(NamedTuple):
 
     recs: np.ndarray
     w: np.ndarray
-    lin: np.ndarray
+    lin: np.ndarray | None
     lin_recs: np.ndarray
     lin_w: np.ndarray
 
@@ -396,7 +405,7 @@ def _interpolation(prepared: PreparedDictionary, theta: np.ndarray) -> tuple[np.
     is the similar medium of mu 2.2 at 0.7 and 6.6 at 0.9). Returns (records, cubic weights, the
     linear-in-g, bilinear-in-(mu, alpha) weights of the same interpolation): the difference of the two
     is the interpolation's error direction."""
-    model = _model(prepared, theta)
+    model = _model(prepared, theta, dense_linear=True)
     return model.recs, model.w, model.lin
 
 
@@ -409,9 +418,11 @@ def _compact_linear(idx: np.ndarray, pos: np.ndarray, f: np.ndarray) -> tuple[np
     return np.concatenate([lo, lo + 1], axis=-1), np.stack([1.0 - f, f], axis=-1)
 
 
-def _model(prepared: PreparedDictionary, theta: np.ndarray) -> _Model:
-    """:func:`_interpolation` with the linear interpolant also given compactly (:class:`_Model`)."""
+def _model(prepared: PreparedDictionary, theta: np.ndarray, dense_linear: bool = False) -> _Model:
+    """:func:`_interpolation` with the linear interpolant given compactly (:class:`_Model`); on the
+    cubic's records too (``lin``) with ``dense_linear``, else ``lin`` is None."""
     g_ax, lmu, lal = theta_axes(prepared)
+    _, n_mu, n_alpha = prepared.grid_shape
     th = np.atleast_2d(np.asarray(theta, dtype=np.float64))
     s = th.shape[0]
     g_idx, g_pos, g_f = _stencil_rows(g_ax, th[:, 0])
@@ -424,12 +435,10 @@ def _model(prepared: PreparedDictionary, theta: np.ndarray) -> _Model:
         & (sim[..., 2] >= lal[0] - tol)
         & (sim[..., 2] <= lal[-1] + tol)
     )
-    bracket = np.zeros((s, kg), dtype=bool)
     rows = np.arange(s)
-    bracket[rows, g_pos] = True
-    bracket[rows, np.minimum(g_pos + 1, kg - 1)] = True
-    wg = _lagrange_rows(g_ax[g_idx], th[:, 0], inside | bracket) if kg > 1 else np.ones((s, 1))
-    lg = _linear_rows(kg, g_pos, g_f)
+    inside[rows, g_pos] = True  # the two g that bracket the point always stay
+    inside[rows, np.minimum(g_pos + 1, kg - 1)] = True
+    wg = _lagrange_rows(g_ax[g_idx], th[:, 0], inside) if kg > 1 else np.ones((s, 1))
     xm = np.clip(sim[..., 1], lmu[0], lmu[-1]).ravel()
     xa = np.clip(sim[..., 2], lal[0], lal[-1]).ravel()
     m_idx, m_pos, m_f = _stencil_rows(lmu, xm)
@@ -437,33 +446,22 @@ def _model(prepared: PreparedDictionary, theta: np.ndarray) -> _Model:
     km, ka = m_idx.shape[1], a_idx.shape[1]
     wm = (_lagrange_rows(lmu[m_idx], xm) if km > 1 else np.ones((xm.size, 1))).reshape(s, kg, km)
     wa = (_lagrange_rows(lal[a_idx], xa) if ka > 1 else np.ones((xa.size, 1))).reshape(s, kg, ka)
-    lm = _linear_rows(km, m_pos, m_f).reshape(s, kg, km)
-    la = _linear_rows(ka, a_pos, a_f).reshape(s, kg, ka)
     w = wg[:, :, None, None] * wm[:, :, :, None] * wa[:, :, None, :]
-    lin = lg[:, :, None, None] * lm[:, :, :, None] * la[:, :, None, :]
+    lin = None
+    if dense_linear:
+        lg = _linear_rows(kg, g_pos, g_f)
+        lm = _linear_rows(km, m_pos, m_f).reshape(s, kg, km)
+        la = _linear_rows(ka, a_pos, a_f).reshape(s, kg, ka)
+        lin = lg[:, :, None, None] * lm[:, :, :, None] * la[:, :, None, :]
     m_idx, a_idx = m_idx.reshape(s, kg, km), a_idx.reshape(s, kg, ka)
-    recs = np.ravel_multi_index(
-        (
-            np.broadcast_to(g_idx[:, :, None, None], w.shape),
-            np.broadcast_to(m_idx[:, :, :, None], w.shape),
-            np.broadcast_to(a_idx[:, :, None, :], w.shape),
-        ),
-        prepared.grid_shape,
-    )
+    recs = (g_idx[:, :, None, None] * n_mu + m_idx[:, :, :, None]) * n_alpha + a_idx[:, :, None, :]  # C order
     # the linear interpolant on its own nodes: the two g around the point, at each the two mu and alpha
     gl, gw = _compact_linear(np.broadcast_to(np.arange(kg), (s, kg)), g_pos, g_f)  # stencil positions in g
     at_g = (rows[:, None], gl)
     ml, mw = _compact_linear(m_idx[at_g], m_pos.reshape(s, kg)[at_g], m_f.reshape(s, kg)[at_g])
     al, aw = _compact_linear(a_idx[at_g], a_pos.reshape(s, kg)[at_g], a_f.reshape(s, kg)[at_g])
     lin_w = gw[:, :, None, None] * mw[:, :, :, None] * aw[:, :, None, :]
-    lin_recs = np.ravel_multi_index(
-        (
-            np.broadcast_to(g_idx[at_g][:, :, None, None], lin_w.shape),
-            np.broadcast_to(ml[:, :, :, None], lin_w.shape),
-            np.broadcast_to(al[:, :, None, :], lin_w.shape),
-        ),
-        prepared.grid_shape,
-    )
+    lin_recs = (g_idx[at_g][:, :, None, None] * n_mu + ml[:, :, :, None]) * n_alpha + al[:, :, None, :]
     return _Model(recs=recs, w=w, lin=lin, lin_recs=lin_recs, lin_w=lin_w)
 
 
@@ -588,7 +586,8 @@ def chi2_at(prepared: PreparedDictionary, data: ChannelData, theta: np.ndarray) 
 
 def model_profiles(prepared: PreparedDictionary, data: ChannelData, theta: np.ndarray) -> np.ndarray:
     """The continuous model's profiles (S, n_t, px) at points ``theta`` (S, 3) (:func:`_interpolation`)."""
-    recs, w, _ = _interpolation(prepared, theta)
+    model = _model(prepared, theta)
+    recs, w = model.recs, model.w
     s = recs.shape[0]
     rf, wf = recs.reshape(s, -1), w.reshape(s, -1)
     c = data.channel_index

@@ -116,6 +116,8 @@ class _Channel:
     slices: LikelihoodSlices | None = None
     g_likelihood: np.ndarray | None = None
     spread: float = 0.0
+    flatness: dict[int, FlatnessReport] = dataclasses.field(default_factory=dict)
+    shares: dict[bytes, dict[str, float]] = dataclasses.field(default_factory=dict)
 
 
 def _status(
@@ -152,8 +154,11 @@ def _record_fit(
     order = np.argsort(vals, kind="stable")[: max(1, settings.n_runner_up)]
     best = int(candidates[order[0]])
     matches = tuple(RecordMatch(medium=prepared.medium(candidates[i]), distance=float(vals[i])) for i in order)
-    flat = assess_flatness(prepared, best, ch.c, ch.t_idx, ch.sigma[:, ch.c], gamma, settings.flat, settings.lambda_)
-    return best, matches, flat
+    if best not in ch.flatness:  # the free and the constrained fit often share their best record
+        ch.flatness[best] = assess_flatness(
+            prepared, best, ch.c, ch.t_idx, ch.sigma[:, ch.c], gamma, settings.flat, settings.lambda_
+        )
+    return best, matches, ch.flatness[best]
 
 
 def select_gamma(coeffs: Sequence[np.ndarray], settings: FitSettings) -> tuple[float, np.ndarray, np.ndarray, bool]:
@@ -353,7 +358,10 @@ def _with_shares(prepared: PreparedDictionary, ch: _Channel, unc: Uncertainty) -
     """The uncertainty with each covariance term's share at its refined estimate (:func:`uncertainty_shares`)."""
     r = unc.refined
     theta = np.array([r.g, np.log(r.mu_per_mm), np.log(max(r.alpha, 1e-12) / max(1.0 - r.alpha, 1e-12))])
-    return dataclasses.replace(unc, shares=uncertainty_shares(prepared, ch.data, theta))
+    key = theta.tobytes()  # the free and the constrained estimate are often the same
+    if key not in ch.shares:
+        ch.shares[key] = uncertainty_shares(prepared, ch.data, theta)
+    return dataclasses.replace(unc, shares=dict(ch.shares[key]))
 
 
 def _fit_channel(
