@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import statistics
 import sys
 import time
@@ -183,18 +184,24 @@ def main() -> None:
         f"[{gs.min}, {gs.max}] step {gs.step}, g by Eq. 4, lambda {cfg.lambda_}"
     )
 
+    load_before = os.getloadavg()[0]
     times, search_times, budget_times = [], [], []
+    cpu = {"search": [], "whole": [], "budget": []}  # CPU seconds of this process, beside the wall clock
     for _ in range(max(1, args.repeat)):
-        s = time.perf_counter()
+        s, c = time.perf_counter(), time.process_time()
         eq_1_to_4_search(prepared, ms, cfg)
         search_times.append(time.perf_counter() - s)
-        s = time.perf_counter()
+        cpu["search"].append(time.process_time() - c)
+        s, c = time.perf_counter(), time.process_time()
         res = fit_measurements(prepared, ms, cfg)
         times.append(time.perf_counter() - s)
-        s = time.perf_counter()
+        cpu["whole"].append(time.process_time() - c)
+        s, c = time.perf_counter(), time.process_time()
         res_budget = fit_measurements(budgeted, ms, cfg)
         budget_times.append(time.perf_counter() - s)
+        cpu["budget"].append(time.process_time() - c)
     fast, search, with_budget = min(times), min(search_times), min(budget_times)
+    load_after = os.getloadavg()[0]
 
     # naive on a subset of gammas, always including the selected one
     k = max(2, args.naive_gammas)
@@ -252,6 +259,12 @@ def main() -> None:
     print(
         f"with the budget [s]: {', '.join(f'{t:.3f}' for t in budget_times)} "
         f"(median {statistics.median(budget_times):.3f})"
+    )
+    print(
+        f"CPU seconds (min of the runs): Eq. 1-4 search {min(cpu['search']):.3f}, whole measurement "
+        f"{min(cpu['whole']):.3f}, with the budget {min(cpu['budget']):.3f} (budget / without "
+        f"{min(cpu['budget']) / min(cpu['whole']):.2f}); load average {load_before:.2f} before, {load_after:.2f} after "
+        f"on {os.cpu_count()} cores"
     )
     print()
     print(

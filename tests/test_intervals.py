@@ -12,7 +12,7 @@ from synthetic_dictionary import clean_measurement_profiles, make_dictionary, pa
 
 from stepedge.capture.profiles import Profiles
 from stepedge.config import FitSettings
-from stepedge.fit.chi2 import _interpolation, channel_data, chi2_at, grid_chi2, similar_theta
+from stepedge.fit.chi2 import _interpolation, _model, channel_data, chi2_at, grid_chi2, similar_theta, theta_axes
 from stepedge.fit.intervals import record_theta
 from stepedge.fit.measurement import fit_measurements, measurement_sigma
 from stepedge.fit.search import prepare_dictionary
@@ -132,6 +132,32 @@ def test_statistic_is_the_dense_gaussian_chi2():
         res = 0.97 * data.a[j] - b
         total += res @ np.linalg.solve(cov, res)
     np.testing.assert_allclose(chi2_at(p, data, theta), [total], rtol=1e-8)
+
+
+def test_compact_linear_interpolant_is_the_dense_one():
+    """The statistic's linear interpolant on its own eight records (``_model``) has the weights the
+    dense one gives the same records, everywhere in the grid (inside, on its edges, beyond them)."""
+    _, p = _small_dictionary()
+    g, lmu, lal = (np.asarray(ax) for ax in theta_axes(p))
+    rng = np.random.default_rng(3)
+    n = 400
+    theta = np.stack(
+        [
+            rng.uniform(g[0] - 0.05, g[-1] + 0.05, n),
+            rng.uniform(lmu[0] - 0.2, lmu[-1] + 0.2, n),
+            rng.uniform(lal[0] - 0.5, lal[-1] + 0.5, n),
+        ],
+        axis=1,
+    )
+    theta[:40, 1:] = record_theta(p, rng.integers(0, p.n_record, 40))[:, 1:]  # on nodes
+    model = _model(p, theta, dense_linear=True)
+    for i in range(n):
+        dense = np.zeros(p.n_record)
+        np.add.at(dense, model.recs[i].ravel(), model.lin[i].ravel())
+        compact = np.zeros(p.n_record)
+        np.add.at(compact, model.lin_recs[i].ravel(), model.lin_w[i].ravel())
+        np.testing.assert_allclose(compact, dense, rtol=0, atol=1e-15)
+        assert abs(model.lin_w[i].sum() - 1.0) < 1e-12
 
 
 def test_model_follows_similar_media():
