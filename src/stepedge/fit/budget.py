@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from stepedge.capture.profiles import Profiles
-from stepedge.fit.chi2 import ChannelData, channel_data, grid_chi2, medium_at, model_profiles, theta_bounds
+from stepedge.fit.chi2 import ChannelData, channel_data, grids_chi2, medium_at, model_profiles, theta_bounds
 from stepedge.fit.search import PreparedDictionary
 
 __all__ = [
@@ -57,15 +57,11 @@ def gamma_sd(prepared: PreparedDictionary, channels: Sequence[Any], gamma: float
     if not channels:
         return float("nan")
     h = GAMMA_PROFILE_STEP * gamma
-    sums = []
-    for step in (-h, 0.0, h):
-        total = 0.0
-        for ch in channels:
-            if step == 0.0:
-                total += float(ch.grid.min())
-                continue
-            keep = np.argsort(ch.grid)[:GAMMA_PROFILE_RECORDS]
-            data = channel_data(
+    sums = [0.0, 0.0, 0.0]
+    for ch in channels:
+        keep = np.argsort(ch.grid)[:GAMMA_PROFILE_RECORDS]
+        datas = [
+            channel_data(
                 prepared,
                 ch.c,
                 ch.t_idx,
@@ -75,8 +71,12 @@ def gamma_sd(prepared: PreparedDictionary, channels: Sequence[Any], gamma: float
                 ch.free_best,
                 thickness_sd_mm=thickness_sd(prepared, ch.meas),
             )
-            total += float(grid_chi2(prepared, data, keep).min())
-        sums.append(total)
+            for step in (-h, h)
+        ]
+        lo, hi = grids_chi2(prepared, datas, keep)  # the records gathered once for both gammas
+        sums[0] += float(lo.min())
+        sums[1] += float(ch.grid.min())
+        sums[2] += float(hi.min())
     curvature = (sums[0] + sums[2] - 2.0 * sums[1]) / (h * h)
     return float(np.sqrt(2.0 / curvature)) if curvature > 0 else float("nan")
 

@@ -50,6 +50,7 @@ __all__ = [
     "theta_axes",
     "channel_data",
     "grid_chi2",
+    "grids_chi2",
     "profiles_chi2",
     "chi2_at",
     "dictionary_spread",
@@ -277,23 +278,36 @@ def grid_chi2(prepared: PreparedDictionary, data: ChannelData, records: np.ndarr
     """The statistic at every record (or at ``records``): three matrix-vector products per thickness,
     and one more per column of the setup's budget, whose low-rank covariance couples the thicknesses
     (Woodbury over the stacked residual)."""
-    c = data.channel_index
+    return grids_chi2(prepared, [data], records)[0]
+
+
+def grids_chi2(
+    prepared: PreparedDictionary, datas: Sequence[ChannelData], records: np.ndarray | None = None
+) -> list[np.ndarray]:
+    """:func:`grid_chi2` of several measurements of one channel at the same thicknesses (e.g. at
+    other gammas) at the same records, which are gathered once."""
+    c, t_idx = datas[0].channel_index, datas[0].t_idx
+    if any(d.channel_index != c or not np.array_equal(d.t_idx, t_idx) for d in datas):
+        raise ValueError("grids_chi2: every measurement must be of one channel at the same thicknesses")
     sel = slice(None) if records is None else np.asarray(records)
-    total = 0.0
-    budget = _new_budget(data, prepared.n_record if records is None else np.asarray(records).size)
-    for j, ti in enumerate(data.t_idx):
-        total = total + _records_chi2(
-            data,
-            j,
+    n = prepared.n_record if records is None else np.asarray(records).size
+    totals: list = [0.0] * len(datas)
+    budgets = [_new_budget(d, n) for d in datas]
+    for j, ti in enumerate(t_idx):
+        rows = (
             prepared.profiles[ti, c][sel],
             prepared.squared[ti, c][sel],
             prepared.means[ti, c][sel],
             prepared.error_cov[ti, c][sel],
-            budget,
         )
-    if budget is not None:
-        total = total - _budget_correction(data, *budget)
-    return np.maximum(total, 0.0)
+        for i, d in enumerate(datas):
+            totals[i] = totals[i] + _records_chi2(d, j, *rows, budgets[i])
+    out = []
+    for d, total, budget in zip(datas, totals, budgets):
+        if budget is not None:
+            total = total - _budget_correction(d, *budget)
+        out.append(np.maximum(total, 0.0))
+    return out
 
 
 def profiles_chi2(data: ChannelData, profiles: np.ndarray, error_cov: np.ndarray) -> np.ndarray:
