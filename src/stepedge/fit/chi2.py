@@ -294,12 +294,7 @@ def grids_chi2(
     totals: list = [0.0] * len(datas)
     budgets = [_new_budget(d, n) for d in datas]
     for j, ti in enumerate(t_idx):
-        rows = (
-            prepared.profiles[ti, c][sel],
-            prepared.squared[ti, c][sel],
-            prepared.means[ti, c][sel],
-            prepared.error_cov[ti, c][sel],
-        )
+        rows = [v[ti, c][sel] for v in (prepared.profiles, prepared.squared, prepared.means, prepared.error_cov)]
         for i, d in enumerate(datas):
             totals[i] = totals[i] + _records_chi2(d, j, *rows, budgets[i])
     out = []
@@ -508,14 +503,9 @@ def _chi2_interpolated(prepared: PreparedDictionary, data: ChannelData, model: _
     lr, lw = model.lin_recs.reshape(s, -1), model.lin_w.reshape(s, -1)
     k, kl = rf.shape[1], lr.shape[1]
     # the cubic's and the linear interpolant's weights as one sparse (2S, n_record) matrix
-    mix = sparse.csr_matrix(
-        (
-            np.concatenate([wf.ravel(), lw.ravel()]),
-            np.concatenate([rf.ravel(), lr.ravel()]).astype(np.int32),
-            np.concatenate([np.arange(0, s * k, k), np.arange(s * k, s * (k + kl) + 1, kl)]).astype(np.int32),
-        ),
-        shape=(2 * s, prepared.n_record),
-    )
+    vals, cols = np.concatenate([wf.ravel(), lw.ravel()]), np.concatenate([rf.ravel(), lr.ravel()]).astype(np.int32)
+    ptr = np.concatenate([np.arange(0, s * k, k), np.arange(s * k, s * (k + kl) + 1, kl)]).astype(np.int32)
+    mix = sparse.csr_matrix((vals, cols, ptr), shape=(2 * s, prepared.n_record))
     both = np.stack([mix @ prepared.profiles[ti, c] for ti in data.t_idx], axis=1)  # (2S, n_t, px)
     b = both[:s]
     n_t, n_px = data.a.shape
