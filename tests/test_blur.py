@@ -137,7 +137,7 @@ def test_the_line_spreads_column_is_the_records_derivative_and_widens_the_interv
     """The budget's ``blur`` column is d(record)/d(sigma) times the sd, as a finer central difference
     of the blurred records gives it; with it no interval narrows, and profiles seen through a wider line
     spread than the records were blurred with are explained better (a smaller Birge ratio)."""
-    from stepedge.fit.measurement import _global_columns
+    from stepedge.fit.budget import global_columns
 
     d = dictionary
     dx = float(d.x_mm[1] - d.x_mm[0])
@@ -145,7 +145,7 @@ def test_the_line_spreads_column_is_the_records_derivative_and_widens_the_interv
     (meas,) = _measurements(d, SIGMA_MM, np.random.default_rng(3))[:1]
     ref = int(np.ravel_multi_index((1, 1, 2), p.grid_shape))  # (g, mu, alpha)
     t_idx = np.arange(len(d.t_mm))
-    names, cols = _global_columns(p, meas, 1, t_idx, ref, None, (SIGMA_MM, 0.004))
+    names, cols = global_columns(p, meas, 1, t_idx, ref, None, (SIGMA_MM, 0.004))
     assert names == ("blur",) and cols.shape == (len(t_idx), 1, p.profiles.shape[-1])
     h = 5e-4
     up, down = (blur_records(d.records.astype(np.float64), SIGMA_MM + s, dx) for s in (h, -h))
@@ -153,7 +153,7 @@ def test_the_line_spreads_column_is_the_records_derivative_and_widens_the_interv
     scale = np.abs(numeric).max()
     assert scale > 0 and np.abs(cols[:, 0] - numeric).max() < 0.01 * scale, (np.abs(cols[:, 0] - numeric).max(), scale)
     with pytest.raises(ValueError, match="records are blurred by 0.04 mm"):
-        _global_columns(p, meas, 1, t_idx, ref, None, (0.03, 0.004))
+        global_columns(p, meas, 1, t_idx, ref, None, (0.03, 0.004))
     settings = _settings(gamma={"mode": "fixed", "value": 1.0}, g={"mode": "fixed", "value": 0.4})
     plain = fit_measurements(p, [meas], settings)
     blurred = fit_measurements(p, [meas], settings, line_spread_mm=(SIGMA_MM, 0.004))

@@ -20,6 +20,7 @@ from stepedge.fit.chi2 import ChannelData, channel_data, grids_chi2, medium_at, 
 from stepedge.fit.search import PreparedDictionary
 
 __all__ = [
+    "global_columns",
     "NOISE_TERMS",
     "GAMMA_PROFILE_STEP",
     "GAMMA_PROFILE_RECORDS",
@@ -142,3 +143,37 @@ def dominant_uncertainty(shares: dict[str, float]) -> str:
     """The term with the largest share (:func:`uncertainty_shares`), or ``""`` when none is known."""
     known = {k: v for k, v in shares.items() if np.isfinite(v)}
     return max(known, key=known.get) if known else ""
+
+
+def global_columns(
+    prepared: PreparedDictionary,
+    meas: Profiles,
+    c: int,
+    t_idx: np.ndarray,
+    reference: int,
+    gamma_sd_value: float | None,
+    line_spread_mm: tuple[float, float] | None,
+) -> tuple[tuple[str, ...], np.ndarray] | None:
+    """The budget's columns (names, (n_t, k, px)) of the global estimates every channel shares: gamma's
+    (the residual ``gamma a - b`` moves by ``a d(gamma)``) and the line spread's (the blurred record
+    ``b`` at ``reference`` moves by ``db/d(sigma)``,
+    :meth:`stepedge.fit.search.PreparedDictionary.line_spread_derivative`, times the sd's standard
+    deviation); None where neither has one."""
+    names, cols = [], []
+    if gamma_sd_value is not None and np.isfinite(gamma_sd_value) and gamma_sd_value > 0:
+        names.append("gamma")
+        cols.append(np.asarray(meas.values[:, c], dtype=np.float64) * gamma_sd_value)
+    if (
+        line_spread_mm is not None
+        and line_spread_mm[0] > 0
+        and np.isfinite(line_spread_mm[1])
+        and line_spread_mm[1] > 0
+    ):
+        if abs(line_spread_mm[0] - prepared.derivative_blur_mm) > 1e-12 * max(line_spread_mm[0], 1.0):
+            blurred = prepared.derivative_blur_mm
+            raise ValueError(f"line spread {line_spread_mm[0]} mm given, but the records are blurred by {blurred} mm")
+        names.append("blur")
+        cols.append(prepared.line_spread_derivative(t_idx, c, reference) * line_spread_mm[1])
+    if not names:
+        return None
+    return tuple(names), np.stack(cols, axis=1)

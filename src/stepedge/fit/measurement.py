@@ -38,7 +38,7 @@ from threadpoolctl import threadpool_limits
 
 from stepedge.capture.profiles import Profiles
 from stepedge.config import FitSettings
-from stepedge.fit.budget import gamma_sd, thickness_sd, uncertainty_shares
+from stepedge.fit.budget import gamma_sd, global_columns, thickness_sd, uncertainty_shares
 from stepedge.fit.chi2 import ChannelData, channel_data, dictionary_spread, dof, grid_chi2
 from stepedge.fit.distance import estimate_noise_sigma
 from stepedge.fit.flatness import FlatnessReport, assess_flatness
@@ -326,7 +326,7 @@ def _prepare_channels(
         ch = _Channel(
             meas=meas, c=c, t_idx=t_idx, sigma=sigma, objective=objective[c], free_best=int(np.argmin(objective[c]))
         )
-        extra = _global_columns(prepared, meas, c, t_idx, ch.free_best, gamma_sd_value, line_spread_mm)
+        extra = global_columns(prepared, meas, c, t_idx, ch.free_best, gamma_sd_value, line_spread_mm)
         ch.data = channel_data(
             prepared,
             c,
@@ -344,39 +344,6 @@ def _prepare_channels(
         ch.g_likelihood = np.array([ch.slices.min_at(float(g)) for g in lattice])
         out.append(ch)
     return out
-
-
-def _global_columns(
-    prepared: PreparedDictionary,
-    meas: Profiles,
-    c: int,
-    t_idx: np.ndarray,
-    reference: int,
-    gamma_sd_value: float | None,
-    line_spread_mm: tuple[float, float] | None,
-) -> tuple[tuple[str, ...], np.ndarray] | None:
-    """The budget's columns (names, (n_t, k, px)) of the global estimates every channel shares: gamma's
-    (the residual ``gamma a - b`` moves by ``a d(gamma)``) and the line spread's (the blurred record
-    ``b`` at ``reference`` moves by ``db/d(sigma)``, :meth:`PreparedDictionary.line_spread_derivative`,
-    times the sd's standard deviation); None where neither has one."""
-    names, cols = [], []
-    if gamma_sd_value is not None and np.isfinite(gamma_sd_value) and gamma_sd_value > 0:
-        names.append("gamma")
-        cols.append(np.asarray(meas.values[:, c], dtype=np.float64) * gamma_sd_value)
-    if (
-        line_spread_mm is not None
-        and line_spread_mm[0] > 0
-        and np.isfinite(line_spread_mm[1])
-        and line_spread_mm[1] > 0
-    ):
-        if abs(line_spread_mm[0] - prepared.derivative_blur_mm) > 1e-12 * max(line_spread_mm[0], 1.0):
-            blurred = prepared.derivative_blur_mm
-            raise ValueError(f"line spread {line_spread_mm[0]} mm given, but the records are blurred by {blurred} mm")
-        names.append("blur")
-        cols.append(prepared.line_spread_derivative(t_idx, c, reference) * line_spread_mm[1])
-    if not names:
-        return None
-    return tuple(names), np.stack(cols, axis=1)
 
 
 def _channel_fit(
