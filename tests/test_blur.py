@@ -10,7 +10,7 @@ from synthetic_dictionary import clean_measurement_profiles, make_dictionary, sm
 
 from stepedge.capture.profiles import Profiles
 from stepedge.config import FitSettings
-from stepedge.fit.blur import blur_interval_mm, blur_records, blur_sd_mm, choose_blur
+from stepedge.fit.blur import blur_estimate, blur_records, choose_blur
 from stepedge.fit.measurement import fit_measurements
 from stepedge.fit.search import prepare_dictionary
 
@@ -107,21 +107,23 @@ def test_blurred_records_explain_blurred_profiles(dictionary):
         assert iv["alpha"].lo <= 0.5 + 1e-9 and iv["alpha"].hi >= 0.5 - 1e-9, f
 
 
-def test_the_searched_line_spreads_sd_is_the_curvature_and_the_grid_step():
-    grid = np.arange(0.0, 0.0801, 0.005)
+def test_the_line_spreads_interval_is_the_statistics_profile_interval():
+    grid = np.arange(0.0, 0.0801, 0.0005)
     curve = ((grid - 0.021) / 0.002) ** 2 + 7.0  # a chi-square with sd 0.002 about 0.021
-    sd = blur_sd_mm("search", 0.02, grid, curve)
-    assert sd == pytest.approx(np.sqrt(0.002**2 + 0.005**2 / 12), rel=1e-9)
-    lo, hi = blur_interval_mm(0.02, sd, 0.95)
-    assert lo == pytest.approx(0.02 - 1.959964 * sd, rel=1e-5) and hi == pytest.approx(0.02 + 1.959964 * sd, rel=1e-5)
-    assert blur_interval_mm(0.001, 0.01, 0.95)[0] == 0.0  # an sd is never negative
-    assert blur_sd_mm("measured", 0.02, stderr_mm=0.0004) == 0.0004
-    assert blur_sd_mm("fixed", 0.02) is None and blur_sd_mm("none", 0.0) is None
-    assert blur_sd_mm("search", 0.0, grid, -curve) is None  # a maximum has no curvature of a minimum
+    sd, lo, hi = blur_estimate("search", 0.021, grid, curve)
+    assert sd == pytest.approx(0.002, rel=0.01) and lo == pytest.approx(0.021 - 1.96 * 0.002, rel=0.01)
+    assert hi == pytest.approx(0.021 + 1.96 * 0.002, rel=0.01)
+    flat = np.array([0.22, 0.22, 0.22, 0.0, 12.7, 92.5, 233.5])  # no blur is as good as a third of a pixel
+    sd, lo, hi = blur_estimate("search", 0.015, np.arange(7) * 0.005, flat)
+    assert lo == 0.0 and 0.015 < hi < 0.02 and sd == pytest.approx(hi / (2 * 1.959964), rel=1e-5)
+    assert blur_estimate("measured", 0.02, stderr_mm=0.0004) == pytest.approx((0.0004, 0.02 - 1.959964 * 0.0004,
+                                                                               0.02 + 1.959964 * 0.0004))  # fmt: skip
+    assert blur_estimate("measured", 0.001, stderr_mm=0.01)[1] == 0.0  # an sd is never negative
+    assert blur_estimate("fixed", 0.02) is None and blur_estimate("none", 0.0) is None
 
 
 def test_the_searched_line_spread_lies_within_its_sd_of_the_truth(dictionary):
-    """Five draws of the three materials' noise: the searched sd is within 3 of its own sds of the camera's."""
+    """Five draws of the three materials' noise: the camera's line spread lies in the searched one's interval."""
     d = dictionary
     p = _prepare(d)
     settings = _settings(
@@ -129,8 +131,8 @@ def test_the_searched_line_spread_lies_within_its_sd_of_the_truth(dictionary):
     )
     for seed in range(5):
         blur = choose_blur(p, _measurements(d, SIGMA_MM, np.random.default_rng(100 + seed)), settings)
-        sd = blur_sd_mm(blur.mode, blur.sigma_mm, blur.grid_mm, blur.objective)
-        assert sd is not None and abs(blur.sigma_mm - SIGMA_MM) <= 3 * sd, (seed, blur.sigma_mm, sd)
+        sd, lo, hi = blur_estimate(blur.mode, blur.sigma_mm, blur.grid_mm, blur.objective)
+        assert lo <= SIGMA_MM <= hi and sd > 0, (seed, blur.sigma_mm, lo, hi)
 
 
 def test_the_line_spreads_column_is_the_records_derivative_and_widens_the_intervals(dictionary):

@@ -208,6 +208,10 @@ def test_untrusted_channels_are_marked_in_the_media(validation_fit):
 @pytest.mark.slow
 def test_profiles_without_blur_choose_no_line_spread(validation_fit):
     """The validation profiles are rendered without a camera: the line spread chosen (fit.blur: search)
-    is at most one step of the search."""
+    is no blur within its own interval (stepedge.fit.blur.blur_estimate)."""
+    from stepedge.fit.blur import blur_interval_of
+
     _, result, _ = validation_fit
-    assert result.blur_mode == "search" and result.blur_sigma_mm <= result.blur_grid_mm[1], result.blur_sigma_mm
+    assert result.blur_mode == "search", result.blur_mode
+    lo, hi = blur_interval_of(result)
+    assert lo == 0.0 and hi < 0.025, (result.blur_sigma_mm, lo, hi)

@@ -23,11 +23,11 @@ little). Media that scatter blur the edge themselves,
 so only the channels with sharp edges choose the sd; a medium's own blur is the same at every sd and
 drops out of the choice. Profiles rendered without blur (the volpath validation set) choose 0.
 
-The line spread is an estimate like gamma: its standard deviation (:func:`blur_sd_mm`) is the
-measurement's standard error (``measured``) or the summed statistic's curvature at its minimum
-(``search``, as gamma's); it enters every channel's intervals as one more column of the setup's budget
-(``blur``, :func:`stepedge.fit.measurement.fit_measurements`'s ``line_spread_mm``), and its interval
-(:func:`blur_interval_mm`) is reported beside gamma's. A ``fixed`` or ``none`` line spread is exact.
+The line spread is an estimate like gamma (:func:`blur_estimate`): its standard deviation is the
+measurement's standard error (``measured``) or the half-width of the summed statistic's profile
+interval (``search``); it enters every channel's intervals as one more column of the setup's budget
+(``blur``, :func:`stepedge.fit.measurement.fit_measurements`'s ``line_spread_mm``), and its interval is
+reported beside gamma's. A ``fixed`` or ``none`` line spread is exact.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ from stepedge.fit.chi2 import channel_data, profiles_chi2
 from stepedge.fit.measurement import measurement_sigma, select_gamma
 from stepedge.fit.search import PreparedDictionary, objective_at_gamma, quadratic_coefficients, validate_measurement
 
-__all__ = ["BlurChoice", "blur_records", "choose_blur", "blur_sd_mm", "blur_interval_mm", "line_spread_of"]
+__all__ = ["BlurChoice", "blur_records", "choose_blur", "blur_estimate", "blur_interval_of", "line_spread_of"]
 
 
 @dataclass(frozen=True)
@@ -117,47 +117,68 @@ def choose_blur(
     )
 
 
-def blur_sd_mm(
+def blur_estimate(
     mode: str,
     sigma_mm: float,
     grid_mm: Sequence[float] = (),
     objective: Sequence[float] = (),
     stderr_mm: float | None = None,
-) -> float | None:
-    """The standard deviation of the line spread's sd as chosen by ``mode``: the measurement's standard
-    error (``measured``); for ``search`` the curvature of the summed statistic (a chi-square) at its
-    minimum, ``sqrt(2 / f'')`` of the parabola through the minimum and its neighbours on the grid (the
-    grid's first three at its end), with the grid's own resolution added in quadrature (the search
-    returns a grid point: a uniform error of one step, sd ``step / sqrt(12)``); None for ``fixed`` and
-    ``none`` (exact) or a curve without curvature."""
+    confidence: float = 0.95,
+) -> tuple[float, float, float] | None:
+    """The line spread's uncertainty as chosen by ``mode``: (sd, lo, hi) in mm, ``lo``-``hi`` its
+    interval at ``confidence``. ``measured``: the measurement's standard error, the interval
+    ``sigma +- z sd`` (its lower end at 0 at the least). ``search``: the profile interval of the summed
+    statistic (a chi-square): the sds whose statistic is within ``chi2.ppf(confidence, 1)`` of its
+    minimum, the ends interpolated linearly between the last grid point inside and the first outside (or
+    the grid's end), the sd its half-width over z (the statistic hardly moves below a third of a pixel,
+    so an interval can reach 0 while the minimum is not at 0). None for ``fixed`` and ``none`` (exact)."""
+    z = float(stats.norm.ppf(0.5 + 0.5 * confidence))
     if mode == "measured":
-        return None if stderr_mm is None else float(stderr_mm)
-    if mode != "search" or len(grid_mm) < 3:
+        if stderr_mm is None or not np.isfinite(stderr_mm):
+            return None
+        return float(stderr_mm), max(0.0, sigma_mm - z * stderr_mm), sigma_mm + z * stderr_mm
+    if mode != "search" or len(grid_mm) < 2:
         return None
     x, f = np.asarray(grid_mm, dtype=np.float64), np.asarray(objective, dtype=np.float64)
-    i = int(np.clip(np.argmin(f), 1, x.size - 2))
-    a = np.polyfit(x[i - 1 : i + 2], f[i - 1 : i + 2], 2)[0]
-    if not a > 0:
-        return None
-    step = float(x[i + 1] - x[i])
-    return float(np.sqrt(1.0 / a + step**2 / 12.0))  # f = a s^2 + ...: f'' = 2a, sd = sqrt(2 / f'')
+    best = int(np.argmin(f))
+    level = f[best] + z * z
+    lo_i, hi_i = best, best
+    while lo_i > 0 and f[lo_i - 1] <= level:
+        lo_i -= 1
+    while hi_i < x.size - 1 and f[hi_i + 1] <= level:
+        hi_i += 1
+
+    def crossing(inside: int, outside: int) -> float:
+        w = (level - f[inside]) / (f[outside] - f[inside])
+        return float(x[inside] + w * (x[outside] - x[inside]))
+
+    lo = float(x[0]) if lo_i == 0 else crossing(lo_i, lo_i - 1)
+    hi = float(x[-1]) if hi_i == x.size - 1 else crossing(hi_i, hi_i + 1)
+    return (hi - lo) / (2.0 * z), lo, hi
 
 
-def blur_interval_mm(sigma_mm: float, sd_mm: float | None, confidence: float) -> tuple[float, float] | None:
-    """The line spread's interval at ``confidence``: ``sigma +- z sd`` (normal), its lower end at 0
-    at the least; None without an sd."""
-    if sd_mm is None or not np.isfinite(sd_mm):
-        return None
-    z = float(stats.norm.ppf(0.5 + 0.5 * confidence))
-    return max(0.0, sigma_mm - z * sd_mm), sigma_mm + z * sd_mm
+def _estimate_of(result: Any) -> tuple[float, float, float] | None:
+    return blur_estimate(
+        result.blur_mode,
+        result.blur_sigma_mm,
+        result.blur_grid_mm,
+        result.blur_objective,
+        result.blur_sigma_mm_stderr,
+        result.confidence,
+    )
+
+
+def blur_interval_of(result: Any) -> tuple[float, float] | None:
+    """A global fit's (or measurement's) line spread interval at its confidence (:func:`blur_estimate`),
+    or None where the line spread is exact."""
+    est = _estimate_of(result)
+    return None if est is None else (est[1], est[2])
 
 
 def line_spread_of(result: Any) -> tuple[float, float] | None:
     """A global fit's (or measurement's) line spread and its standard deviation, ``(sigma_mm, sd_mm)``
-    (:func:`blur_sd_mm` of its ``blur_*`` fields), or None where it is exact or none."""
-    sd = blur_sd_mm(
-        result.blur_mode, result.blur_sigma_mm, result.blur_grid_mm, result.blur_objective, result.blur_sigma_mm_stderr
-    )
-    if sd is None or not result.blur_sigma_mm > 0:
+    (:func:`blur_estimate`), for the budget's ``blur`` column; None where it is exact or none."""
+    est = _estimate_of(result)
+    if est is None or not result.blur_sigma_mm > 0 or not est[0] > 0:
         return None
-    return float(result.blur_sigma_mm), sd
+    return float(result.blur_sigma_mm), est[0]

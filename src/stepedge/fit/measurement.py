@@ -548,7 +548,7 @@ def fit_measurements(
         it, with gamma searched, it is estimated and reported (``gamma_sd``) but not propagated.
     line_spread_mm : (sigma_mm, sd_mm), optional
         The line spread the records were blurred with and its standard deviation
-        (:func:`stepedge.fit.blur.blur_sd_mm`): one more column of every channel's budget, ``blur``.
+        (:func:`stepedge.fit.blur.blur_estimate`): one more column of every channel's budget, ``blur``.
 
     Returns
     -------

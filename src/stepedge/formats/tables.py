@@ -19,7 +19,7 @@ import pandas as pd
 from scipy import stats
 
 from stepedge.config import DEFAULT_BANDS
-from stepedge.fit.blur import blur_interval_mm, line_spread_of
+from stepedge.fit.blur import blur_estimate, blur_interval_of
 from stepedge.fit.chi2 import QUANTITIES, quantity_values
 from stepedge.fit.measurement import ChannelFit, MeasurementResult
 from stepedge.fit.results import g_constraint
@@ -319,19 +319,21 @@ def _caption(result: MeasurementResult, df: pd.DataFrame, which: Which, conf: st
 
 def _blur_interval(result: MeasurementResult) -> str:
     """`` +- sd (interval [lo, hi] at the confidence, ...; in every channel's intervals)`` where the line
-    spread has an sd (measured, or searched: :func:`stepedge.fit.blur.line_spread_of`)."""
-    spread = line_spread_of(result)
-    if spread is None:
+    spread has an uncertainty (measured, or searched: :func:`stepedge.fit.blur.blur_estimate`)."""
+    interval = blur_interval_of(result)
+    if interval is None:
         return ""
-    lo, hi = blur_interval_mm(spread[0], spread[1], result.confidence)
+    est = blur_estimate(result.blur_mode, result.blur_sigma_mm, result.blur_grid_mm, result.blur_objective,
+                        result.blur_sigma_mm_stderr, result.confidence)  # fmt: skip
+    assert est is not None
     how = (
         "measured on the bare reflector's edges"
         if result.blur_mode == "measured"
-        else "from the summed statistic's curvature"
+        else "the summed statistic's profile interval"
     )
     return (
-        f" +- {_fmt(spread[1])} ({_fmt(100 * result.confidence)} % interval [{_fmt(lo)}, {_fmt(hi)}] mm, {how}; "
-        "in every channel's intervals)"
+        f" +- {_fmt(est[0])} ({_fmt(100 * result.confidence)} % interval [{_fmt(interval[0])}, "
+        f"{_fmt(interval[1])}] mm, {how}; in every channel's intervals where it is above 0)"
     )
 
 
