@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+import volpath_reference
 from conftest import tiny_data
 
 from stepedge.config import load_config
@@ -110,17 +111,11 @@ def test_mixture_is_linear_in_the_volume_fractions():
     assert math.isclose(same.alpha, a.alpha) and math.isclose(same.mu_per_mm, a.mu_per_mm)
 
 
-def _volpath_patch(setup, variant, medium, seed):
-    """Stock volpath on a slab of VOLPATH_DEPTH_MFP mean free paths under the sample's smooth surface in
-    air, over a black base: the mean reflectance factor of its camera rays (each pixel sees the same
-    patch), its standard error, and the non-finite samples dropped (as RecordRenderer drops them)."""
-    import drjit as dr
-    import mitsuba as mi
+def _patch_scene(setup, medium):
+    """The Mitsuba scene dict of a volpath patch: a slab of VOLPATH_DEPTH_MFP mean free paths under the
+    sample's smooth surface in air, over a black base."""
+    from stepedge.render.scene import make_scene
 
-    from stepedge.render.scene import make_scene, select_variant
-    from stepedge.render.setup import white_reference
-
-    select_variant(variant)
     thick_mm = VOLPATH_DEPTH_MFP / medium.mu_per_mm
     scene = make_scene(setup, t_mm=thick_mm, medium=medium, max_depth=MAX_DEPTH)
     top = patch_interfaces(setup, thick_mm)[0]
@@ -130,10 +125,24 @@ def _volpath_patch(setup, variant, medium, seed):
     scene["sample_gel"]["bsdf"] = {"type": "dielectric", "int_ior": top.ior_below, "ext_ior": top.ior_above}
     for name in ("reflector_black", "reflector_white"):
         scene[name]["bsdf"] = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.0, 0.0, 0.0]}}
-    loaded = mi.load_dict(scene)
+    return scene
+
+
+def _volpath_patch_passes(setup, variant, medium, seed, passes=range(VOLPATH_PASSES)):
+    """Stock volpath's reflectance factors of the patch's camera rays (each pixel sees the same patch),
+    one array of the finite ones per pass of ``passes``, and the non-finite samples dropped (as
+    RecordRenderer drops them)."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from stepedge.render.scene import select_variant
+    from stepedge.render.setup import white_reference
+
+    select_variant(variant)
+    loaded = mi.load_dict(_patch_scene(setup, medium))
     sensor = loaded.sensors()[0]
     values, bad = [], 0
-    for p in range(VOLPATH_PASSES):
+    for p in passes:
         sampler = mi.load_dict({"type": "independent"})
         sampler.seed(seed + p, VOLPATH_PATHS // VOLPATH_PASSES)
         ray, weight = sensor.sample_ray(0.0, 0.5, sampler.next_2d(), mi.Point2f(0.5, 0.5))
@@ -142,13 +151,83 @@ def _volpath_patch(setup, variant, medium, seed):
         dr.eval(radiance)
         v = np.asarray(radiance.y, dtype=np.float64)  # grey: one channel
         bad += int((~np.isfinite(v)).sum())
-        values.append(v[np.isfinite(v)])
-    v = np.concatenate(values) / white_reference(setup)
-    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(v.size)), bad
+        values.append(v[np.isfinite(v)] / white_reference(setup))
+    return values, bad
+
+
+def _volpath_records():
+    """(medium, seed) of every volpath patch, in the order of POINTS."""
+    return [(Medium(mu_per_mm=VOLPATH_MU_PER_MM, alpha=a, g=g), 1000 + 17 * i) for i, (a, g) in enumerate(POINTS)]
+
+
+def volpath_key():
+    """The key of the stored volpath patches (tests/volpath_reference.py)."""
+    from stepedge.render.scene import select_variant
+
+    cfg = _config()
+    select_variant(cfg.render.variant)
+    records = [
+        {
+            "medium": dataclasses.asdict(medium),
+            "seed": seed,
+            "paths": VOLPATH_PATHS,
+            "passes": VOLPATH_PASSES,
+            "variant": cfg.render.variant,
+            "scene": volpath_reference.scene_digest(_patch_scene(cfg.setup, medium)),
+        }
+        for medium, seed in _volpath_records()
+    ]
+    return volpath_reference.reference_key(
+        records, volpath_reference.source_digest(_patch_scene, _volpath_patch_passes)
+    )
+
+
+def render_volpath_reference():
+    """Every volpath patch: ``mean`` reflectance factor, its ``stderr``, the non-finite samples dropped
+    (``bad``) and each pass's mean (``pass_mean``, patch x pass)."""
+    cfg = _config()
+    out = {"mean": [], "stderr": [], "bad": [], "pass_mean": []}
+    for medium, seed in _volpath_records():
+        values, bad = _volpath_patch_passes(cfg.setup, cfg.render.variant, medium, seed)
+        v = np.concatenate(values)
+        out["mean"].append(float(v.mean()))
+        out["stderr"].append(float(v.std(ddof=1) / math.sqrt(v.size)))
+        out["bad"].append(bad)
+        out["pass_mean"].append([float(p.mean()) for p in values])
+    return {k: np.asarray(v) for k, v in out.items()}
 
 
 @pytest.fixture(scope="module")
-def comparison():
+def stored_volpath():
+    """The stored volpath patches (tests/data/volpath/chart_patches.*), refused unless rendered for
+    :func:`volpath_key`."""
+    try:
+        return volpath_reference.load("chart_patches", volpath_key())
+    except volpath_reference.StaleReference as exc:
+        pytest.fail(str(exc), pytrace=False)
+
+
+def test_the_stored_volpath_patches_are_the_comparisons(stored_volpath):
+    """The stored patches' key is :func:`volpath_key` (checked by the fixture; about a second)."""
+    assert stored_volpath["pass_mean"].shape == (len(POINTS), VOLPATH_PASSES)
+
+
+@pytest.mark.slow
+def test_the_stored_volpath_patches_are_what_volpath_renders_now(stored_volpath):
+    """The first pass of the first patch (2^17 paths, 2 CPU-s), rendered again: the stored pass mean."""
+    cfg = _config()
+    medium, seed = _volpath_records()[0]
+    values, _ = _volpath_patch_passes(cfg.setup, cfg.render.variant, medium, seed, passes=range(1))
+    assert float(values[0].mean()) == stored_volpath["pass_mean"][0, 0], (
+        f"the stored patch differs from volpath's render now: render the references again with "
+        f"`{volpath_reference.REGENERATE}`"
+    )
+
+
+@pytest.fixture(scope="module")
+def comparison(stored_volpath):
+    """Per patch of POINTS: (alpha, g, table, its stderr, volpath, its stderr); the table is rendered at
+    test time, the volpath patches are the stored ones (:func:`stored_volpath`)."""
     from stepedge.render.fastpath import FastRenderer
 
     cfg = _config()
@@ -164,20 +243,16 @@ def comparison():
     renderer.render_set(t_mm=1.0, g=0.4, mu_per_mm=30.0, seed=7)
     set_s = time.perf_counter() - start
     rows = []
-    start = time.perf_counter()
     for i, (alpha, g) in enumerate(POINTS):
-        vm, vs, bad = _volpath_patch(
-            setup, cfg.render.variant, Medium(mu_per_mm=VOLPATH_MU_PER_MM, alpha=alpha, g=g), 1000 + 17 * i
-        )
+        vm, vs, bad = (stored_volpath[k][i].item() for k in ("mean", "stderr", "bad"))
         assert bad < 1e-4 * VOLPATH_PATHS
         rows.append((alpha, g, float(table.reflectance(alpha, g)), float(table.reflectance_stderr(alpha, g)), vm, vs))
-    volpath_s = time.perf_counter() - start
     print(
         f"\nchart table: {len(TABLE_G)} g x {table.alphas.size} alphas, {TABLE_PATHS} paths per g: {table_s:.1f} s "
         f"({table_s / len(TABLE_G):.1f} s per g); a dictionary path set of {TABLE_PATHS} paths (t 1 mm, mu 30/mm, "
         f"{len(cfg.grid.alpha)} alphas, 200 pixels): {set_s:.1f} s"
     )
-    print(f"volpath: {len(POINTS)} patches x {VOLPATH_PATHS} paths: {volpath_s:.1f} s")
+    print(f"volpath (stored): {len(POINTS)} patches x {VOLPATH_PATHS} paths")
     return rows
 
 

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+import volpath_reference
 from conftest import tiny_data
 
 from stepedge.config import load_config
@@ -176,17 +177,75 @@ def _groups(x):
     return x.reshape(*x.shape[:-1], x.shape[-1] // BIN, BIN).mean(axis=-1)
 
 
-@pytest.fixture(scope="module")
-def comparison():
-    """Per record: fast group means of every pass (passes, channel, group), volpath group means and
-    their standard errors (volpath's pixels are independent; the fast renderer's errors are common to
-    its pixels, so its uncertainty comes from the spread of its passes)."""
-    from stepedge.render.volpath import RecordRenderer
-
-    rows = []
+def _volpath_records():
+    """Every volpath record of the comparison, in order: (set index, alpha index, setup, volpath
+    settings, t_mm, medium, seed)."""
+    out = []
     for i, (t, mu, g, alphas, glossy) in enumerate(SETS):
         setup, settings = _setup_and_settings(glossy)
-        volpath = RecordRenderer(setup, dataclasses.replace(settings, integrator="volpath"))
+        settings = dataclasses.replace(settings, integrator="volpath")
+        for ia, alpha in enumerate(alphas):
+            out.append((i, ia, setup, settings, t, Medium(mu_per_mm=mu, alpha=alpha, g=g), 200 + 10 * i + ia))
+    return out
+
+
+def render_volpath_record(setup, settings, t_mm, medium, seed):
+    """Stock volpath's record (mean, stderr), as the comparison uses it."""
+    from stepedge.render.volpath import RecordRenderer
+
+    ref = RecordRenderer(setup, settings).render(t_mm=t_mm, medium=medium, seed=seed)
+    return ref.mean, ref.stderr
+
+
+def volpath_key():
+    """The key of the stored volpath records (tests/volpath_reference.py): each record's scene (RGB: the
+    renderer's one band group is the setup itself), seed and sample counts."""
+    from stepedge.render.scene import make_scene, select_variant
+
+    records = []
+    for _i, _ia, setup, settings, t, medium, seed in _volpath_records():
+        select_variant(settings.variant)
+        scene = make_scene(setup, t_mm=t, medium=medium, max_depth=settings.max_depth)
+        records.append(
+            {
+                "t_mm": t,
+                "medium": dataclasses.asdict(medium),
+                "seed": seed,
+                "spp": settings.spp,
+                "spp_per_pass": settings.spp_per_pass,
+                "variant": settings.variant,
+                "scene": volpath_reference.scene_digest(scene),
+            }
+        )
+    return volpath_reference.reference_key(records, volpath_reference.source_digest(render_volpath_record))
+
+
+def render_volpath_reference():
+    """Every volpath record of the comparison: ``mean`` and ``stderr`` (record, channel, pixel)."""
+    rendered = [render_volpath_record(s, st, t, m, seed) for _i, _ia, s, st, t, m, seed in _volpath_records()]
+    return {"mean": np.stack([m for m, _ in rendered]), "stderr": np.stack([s for _, s in rendered])}
+
+
+@pytest.fixture(scope="module")
+def stored_volpath():
+    """The stored volpath records (tests/data/volpath/fastpath_equivalence.*), refused unless rendered
+    for :func:`volpath_key`."""
+    try:
+        return volpath_reference.load("fastpath_equivalence", volpath_key())
+    except volpath_reference.StaleReference as exc:
+        pytest.fail(str(exc), pytrace=False)
+
+
+@pytest.fixture(scope="module")
+def comparison(stored_volpath):
+    """Per record: fast group means of every pass (passes, channel, group), volpath group means and
+    their standard errors (volpath's pixels are independent; the fast renderer's errors are common to
+    its pixels, so its uncertainty comes from the spread of its passes). The volpath records are the
+    stored ones (:func:`stored_volpath`); the fast renderer renders at test time."""
+    rows = []
+    records = _volpath_records()
+    for i, (t, mu, g, alphas, glossy) in enumerate(SETS):
+        setup, settings = _setup_and_settings(glossy)
         tracer = FastTracer(setup, settings)
         tracer.update(t_mm=t, g=g, mu_per_mm=mu)
         refl, rec = setup.reflector, setup.record
@@ -204,9 +263,11 @@ def comparison():
             ]
         )  # (pass, alpha, channel, pixel)
         for ia, alpha in enumerate(alphas):
-            ref = volpath.render(t_mm=t, medium=Medium(mu_per_mm=mu, alpha=alpha, g=g), seed=200 + 10 * i + ia)
-            vm = _groups(ref.mean)
-            vs = np.sqrt((ref.stderr.reshape(3, -1, BIN) ** 2).sum(axis=-1)) / BIN
+            k = len(rows)  # the stored records are in this order
+            assert records[k][:2] == (i, ia)
+            ref_mean, ref_stderr = stored_volpath["mean"][k], stored_volpath["stderr"][k]
+            vm = _groups(ref_mean)
+            vs = np.sqrt((ref_stderr.reshape(3, -1, BIN) ** 2).sum(axis=-1)) / BIN
             fp = _groups(passes[:, ia])
             fm = fp.mean(axis=0)
             fs = fp.std(axis=0, ddof=1) / math.sqrt(FAST_PASSES)
@@ -222,6 +283,24 @@ def comparison():
                 }
             )
     return rows
+
+
+def test_the_stored_volpath_records_are_the_comparisons(stored_volpath):
+    """The stored records' key is :func:`volpath_key` (checked by the fixture: scenes, seeds, sample
+    counts, software; about a second)."""
+    assert stored_volpath["mean"].shape == stored_volpath["stderr"].shape == (len(_volpath_records()), 3, 200)
+
+
+@pytest.mark.slow
+def test_the_stored_volpath_records_are_what_volpath_renders_now(stored_volpath):
+    """The cheapest stored record (the first: 1024 spp on 200 pixels, 2 CPU-s), rendered again: the
+    same bytes (its key says the records are the test's; this says the stored arrays are their render)."""
+    _i, _ia, setup, settings, t, medium, seed = _volpath_records()[0]
+    mean, stderr = render_volpath_record(setup, settings, t, medium, seed)
+    assert np.array_equal(mean, stored_volpath["mean"][0]) and np.array_equal(stderr, stored_volpath["stderr"][0]), (
+        f"the stored record differs from volpath's render now: render the references again with "
+        f"`{volpath_reference.REGENERATE}`"
+    )
 
 
 def _pooled(rows):
