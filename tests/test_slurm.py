@@ -4,8 +4,8 @@ The cluster is started by tests/slurm/cluster.py (installing Debian's slurm-wlm 
 when missing and running as root; skipped with the reason otherwise) and stopped, by its pid files,
 whatever happens. Runs the tiny 8-record config (tests/conftest.py; 2 render shards, which the
 profile submits as one Slurm array job) and compares the store bytes with an uninterrupted local
-``--cores 2`` run; cancels one task of a 4-shard array (not its first: see docs/cluster.md) and
-checks that the rerun renders only what is missing.
+``--cores 2`` run; in a run to the store alone, cancels one task of a 4-shard array (not its first:
+see docs/cluster.md) and checks that the rerun renders only what is missing.
 """
 
 from __future__ import annotations
@@ -105,12 +105,13 @@ def test_scancelled_array_task_rerun_renders_only_missing(tmp_path, cluster, ref
     # one path set a shard (4 shards): a cancelled task may take the first task's shard with it (plugin
     # issue #447: every task's Snakemake removes the first job's output when it fails), so only with
     # more than two shards does a shard that must survive remain; the store's bytes do not depend on
-    # the shard size
+    # the shard size. Both runs make the store only: what runs after it (the plot, the robustness study)
+    # goes through Slurm in test_slurm_run_matches_local_run
     work = copy_workflow(tmp_path / "work", tiny_data(shard_size=1))
     shards = all_shards(work, cluster.env)
     log = (work / "first-run.log").open("w")
     proc = subprocess.Popen(
-        [SNAKEMAKE, "--profile", "profiles/slurm", "--configfile", CONFIG, *FAST],
+        [SNAKEMAKE, STORE.as_posix(), "--profile", "profiles/slurm", "--configfile", CONFIG, *FAST],
         cwd=work,
         env=cluster.env,
         stdout=log,
@@ -155,7 +156,7 @@ def test_scancelled_array_task_rerun_renders_only_missing(tmp_path, cluster, ref
     assert cancelled in missing and missing <= {cancelled, first_task}, (cancelled, first_task, missing)
     assert again == missing, (again, missing)
 
-    out = ok(_profile_run(work, cluster))
+    out = ok(_profile_run(work, cluster, STORE.as_posix()))
     # only the missing shards were rendered again: as one array of that many tasks, or a single job
     arrays = _arrays(out)
     singles = len(re.findall(r"rule_render_shard", out)) if not arrays else 0
