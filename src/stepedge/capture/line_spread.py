@@ -37,9 +37,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, optimize, signal, special
+from scipy import ndimage
 
 from stepedge.capture.pixel_pitch import PitchEstimate, luminance
+
+# scipy.signal, .stats, .optimize and .special are imported where used: this module is imported when
+# the workflow plans a run (every Snakemake invocation), and those four cost most of that import's time
 
 __all__ = ["LineSpread", "measure_line_spread", "profile_line_spread_mm", "RESAMPLING_VARIANCE_PX2"]
 
@@ -85,6 +88,8 @@ class LineSpread:
 def _lines(gradient_profile: np.ndarray) -> np.ndarray:
     """Positions (pixel coordinates) of the board's lines from the mean |difference| along one axis: the
     difference of pixels i and i + 1 lies at i + 0.5."""
+    from scipy import signal
+
     prof = ndimage.gaussian_filter1d(gradient_profile, 1.0)
     peaks, _ = signal.find_peaks(prof, prominence=0.3 * prof.max(), distance=4)
     return peaks.astype(np.float64) + 0.5
@@ -99,12 +104,16 @@ def _local_line(lum_rows: np.ndarray, x_mean: float, reach: int) -> float:
 
 
 def _edge_model(coords: np.ndarray, lo: float, hi: float, x0: float, slope: float, sigma_x: float) -> np.ndarray:
+    from scipy import special
+
     x, y = coords
     return lo + (hi - lo) * 0.5 * (1.0 + special.erf((x - x0 - slope * y) / (np.sqrt(2.0) * sigma_x)))
 
 
 def _fit_segment(x: np.ndarray, y: np.ndarray, v: np.ndarray, x_line: float) -> float | None:
     """The line spread's sd (normal to the edge, pixels) of one edge segment; None when the fit fails."""
+    from scipy import optimize
+
     left, right = float(np.median(v[x < x_line - 2])), float(np.median(v[x > x_line + 2]))
     try:
         p, _ = optimize.curve_fit(

@@ -6,7 +6,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, signal
+from scipy import ndimage
 
 __all__ = ["PitchEstimate", "luminance", "estimate_pixel_pitch"]
 
@@ -32,6 +32,8 @@ def luminance(image: np.ndarray) -> np.ndarray:
 
 def _line_positions(profile: np.ndarray) -> np.ndarray:
     """Sub-pixel positions of the peaks of a 1D |gradient| profile (index units)."""
+    from scipy import signal  # imported where used: see stepedge.capture.line_spread
+
     prof = ndimage.gaussian_filter1d(profile, 1.0)
     peaks, _ = signal.find_peaks(prof, prominence=0.3 * prof.max(), distance=4)
     out = []

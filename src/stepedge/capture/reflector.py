@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, stats
+from scipy import ndimage
 
 from stepedge.capture.flat_field import Box
 from stepedge.capture.pixel_pitch import luminance
@@ -35,6 +35,8 @@ def measure_reflector_albedo(
     percentiles; each class is eroded by ``margin_px`` (away from the blurred
     square borders) and averaged with a ``trim``-trimmed mean per channel.
     """
+    from scipy import stats  # imported where used: see stepedge.capture.line_spread
+
     img = reflectance if region is None else reflectance[region.slices]
     lum = luminance(img)
     thr = 0.5 * (np.percentile(lum, 5) + np.percentile(lum, 95))

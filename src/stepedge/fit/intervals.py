@@ -38,7 +38,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from stepedge.fit.chi2 import (
     QUANTITIES,
@@ -97,6 +96,8 @@ def chi2_threshold(confidence: float, chi2_min: float, dof: int, spread: float =
     ``k^2 = max(1, chi2_min / dof)`` and ``spread`` the standard deviation that the dictionary's own
     Monte Carlo error gives a difference of the statistic between two records
     (:func:`stepedge.fit.chi2.dictionary_spread`)."""
+    from scipy import stats  # imported where used: see stepedge.capture.line_spread
+
     k2 = max(1.0, chi2_min / max(dof, 1))
     return float(k2 * stats.chi2.ppf(confidence, 1) + stats.norm.ppf(confidence) * spread), float(k2)
 
