@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -283,3 +284,15 @@ def test_provenance_inputs_are_every_file_a_measurement_is_made_from():
         "reflector.dng",
     }
     assert "**PLAN.provenance_inputs" in (REPO / "workflow" / "rules" / "fit.smk").read_text()
+
+
+def test_planning_a_run_imports_neither_scipy_signal_nor_stats_nor_optimize():
+    """Every Snakemake invocation imports stepedge.pipeline.workflow (the Snakefile plans the run with it);
+    scipy.signal, .stats and .optimize took 0.6-0.8 of its 1.5-1.8 CPU-s, so the modules it imports
+    import them where they are used (about 1 CPU-s for this test)."""
+    heavy = ("scipy.signal", "scipy.stats", "scipy.optimize")
+    code = f"import sys, stepedge.pipeline.workflow; print([m for m in {heavy!r} if m in sys.modules])"
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.stdout.strip() == "[]", res.stdout
