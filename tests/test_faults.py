@@ -2,7 +2,7 @@
 
 Each test runs the tiny 8-record workflow (tests/conftest.py) in a copy of one complete run of it
 (``--cores 2``, made once), with the outputs the fault concerns removed or damaged, and compares the
-final store bytes with those of one uninterrupted ``--cores 2`` run of the same config.
+final store bytes with those of that uninterrupted run (whose store a test's rerun makes again).
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ from slurm.harness import (
     open_files,
     planned,
     processes_in,
-    reference_store,
     snakemake,
     store_bytes,
     wait_for,
@@ -39,14 +38,16 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> dict[str, bytes]:
-    return reference_store(tmp_path_factory.mktemp("reference"), tiny_data())
-
-
-@pytest.fixture(scope="module")
 def complete(tmp_path_factory) -> Path:
     """The tiny workflow run once to its default targets (``--cores 2``): tests damage copies of it."""
     return complete_run(tmp_path_factory.mktemp("complete"), tiny_data())
+
+
+@pytest.fixture(scope="module")
+def reference(complete) -> dict[str, bytes]:
+    """The store's bytes of :func:`complete`, an uninterrupted local run: what every rerun after a fault
+    must reproduce (the dictionary a test renders again is rendered by another run than this one)."""
+    return store_bytes(complete)
 
 
 #: The dictionary's outputs and logs (its shards, store and figure): removed from a copy of the complete
