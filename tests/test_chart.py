@@ -214,11 +214,14 @@ def test_the_stored_volpath_patches_are_the_comparisons(stored_volpath):
 
 @pytest.mark.slow
 def test_the_stored_volpath_patches_are_what_volpath_renders_now(stored_volpath):
-    """The first pass of the first patch (2^17 paths, 2 CPU-s), rendered again: the stored pass mean."""
+    """The first pass of the first patch (2^17 paths, 2 CPU-s), rendered again with its seed: the stored
+    pass mean, to within a tenth of the pass's standard error (the same bytes on this machine; another
+    CPU's code may round a path differently, while an independent render would miss by about one)."""
     cfg = _config()
     medium, seed = _volpath_records()[0]
     values, _ = _volpath_patch_passes(cfg.setup, cfg.render.variant, medium, seed, passes=range(1))
-    assert float(values[0].mean()) == stored_volpath["pass_mean"][0, 0], (
+    se = float(values[0].std(ddof=1) / np.sqrt(values[0].size))
+    assert abs(float(values[0].mean()) - stored_volpath["pass_mean"][0, 0]) <= 0.1 * se, (
         f"the stored patch differs from volpath's render now: render the references again with "
         f"`{volpath_reference.REGENERATE}`"
     )

@@ -293,11 +293,14 @@ def test_the_stored_volpath_records_are_the_comparisons(stored_volpath):
 
 @pytest.mark.slow
 def test_the_stored_volpath_records_are_what_volpath_renders_now(stored_volpath):
-    """The cheapest stored record (the first: 1024 spp on 200 pixels, 2 CPU-s), rendered again: the
-    same bytes (its key says the records are the test's; this says the stored arrays are their render)."""
+    """The cheapest stored record (the first: 1024 spp on 200 pixels, 2 CPU-s), rendered again with its
+    seed: every pixel within a tenth of its standard error of the stored one (the same bytes on this
+    machine; another CPU's code may round a path differently, while an independent render would miss by
+    about one standard error). Its key says the records are the test's; this says the arrays are their render."""
     _i, _ia, setup, settings, t, medium, seed = _volpath_records()[0]
     mean, stderr = render_volpath_record(setup, settings, t, medium, seed)
-    assert np.array_equal(mean, stored_volpath["mean"][0]) and np.array_equal(stderr, stored_volpath["stderr"][0]), (
+    close = np.abs(mean - stored_volpath["mean"][0]) <= 0.1 * stored_volpath["stderr"][0]
+    assert close.all() and np.allclose(stderr, stored_volpath["stderr"][0], rtol=0.01), (
         f"the stored record differs from volpath's render now: render the references again with "
         f"`{volpath_reference.REGENERATE}`"
     )

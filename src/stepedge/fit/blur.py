@@ -37,7 +37,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import stats
 from scipy.ndimage import gaussian_filter1d
 from threadpoolctl import threadpool_limits
 
@@ -132,6 +131,8 @@ def blur_estimate(
     minimum, the ends interpolated linearly between the last grid point inside and the first outside (or
     the grid's end), the sd its half-width over z (the statistic hardly moves below a third of a pixel,
     so an interval can reach 0 while the minimum is not at 0). None for ``fixed`` and ``none`` (exact)."""
+    from scipy import stats  # where used: planning a run imports this module
+
     z = float(stats.norm.ppf(0.5 + 0.5 * confidence))
     if mode == "measured":
         if stderr_mm is None or not np.isfinite(stderr_mm):

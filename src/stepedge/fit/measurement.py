@@ -33,7 +33,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 from threadpoolctl import threadpool_limits
 
 from stepedge.capture.profiles import Profiles
@@ -114,6 +113,8 @@ def measurement_sigma(meas: Profiles, prepared: PreparedDictionary, min_sigma: f
 def poor_fit_p_value(chi2_min: float, n_dof: int) -> float:
     """The probability of a chi-square of ``chi2_min`` or more at ``n_dof`` degrees of freedom, were the
     noise model right (the upper tail of the chi-square distribution, :func:`scipy.stats.chi2.sf`)."""
+    from scipy import stats  # where used: planning a run imports this module
+
     return float(stats.chi2.sf(chi2_min, max(int(n_dof), 1)))
 
 

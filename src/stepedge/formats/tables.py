@@ -16,7 +16,6 @@ from typing import Literal
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from stepedge.config import DEFAULT_BANDS
 from stepedge.fit.blur import blur_estimate, blur_interval_of
@@ -285,6 +284,8 @@ def _gamma_interval(result: MeasurementResult) -> str:
     sd = result.gamma_sd
     if not sd == sd:
         return ""
+    from scipy import stats  # where used: planning a run imports this module
+
     z = float(stats.norm.ppf(0.5 + 0.5 * result.confidence))
     lo, hi = result.gamma - z * sd, result.gamma + z * sd
     return (
