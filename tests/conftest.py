@@ -227,6 +227,19 @@ def write_profile_csv(path: Path, x_mm: np.ndarray, rgb: np.ndarray, header: str
     np.savetxt(path, np.column_stack([x_mm, rgb]), delimiter=",", header=header, comments="", fmt="%.8g")
 
 
+def true_quantities(mu_per_mm: float, alpha: float, g: float) -> dict[str, float]:
+    """Every reported quantity of a true medium (mu, alpha, g), written out independently of the fit's own
+    conversion, for coverage tests."""
+    return {
+        "mu_per_mm": mu_per_mm,
+        "alpha": alpha,
+        "g": g,
+        "mu_a_per_mm": mu_per_mm * (1 - alpha),
+        "mu_s_per_mm": mu_per_mm * alpha,
+        "mu_s_reduced_per_mm": mu_per_mm * alpha * (1 - g),
+    }
+
+
 def merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     out = copy.deepcopy(base)
     for k, v in over.items():

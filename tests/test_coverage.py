@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import true_quantities
 from scipy import stats
 
 from stepedge.capture.profiles import Profiles
@@ -87,15 +88,7 @@ def coverage_dictionary():
 
 def truth_of(draw: dict, c: int) -> dict[str, float]:
     ch = draw["channels"][c]
-    mu, a, g = ch["mu_per_mm"], ch["alpha"], draw["g"]
-    return {
-        "mu_per_mm": mu,
-        "alpha": a,
-        "g": g,
-        "mu_a_per_mm": mu * (1 - a),
-        "mu_s_per_mm": mu * a,
-        "mu_s_reduced_per_mm": mu * a * (1 - g),
-    }
+    return true_quantities(ch["mu_per_mm"], ch["alpha"], draw["g"])
 
 
 def measurements(noise_seed: int = NOISE_SEED) -> tuple[list[Profiles], list[dict]]:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import copy_workflow
+from conftest import copy_workflow, true_quantities
 
 from stepedge.formats.results_json import read_results_json
 
@@ -114,15 +114,7 @@ QUANTITIES = ("mu_per_mm", "alpha", "g", "mu_a_per_mm", "mu_s_per_mm", "mu_s_red
 
 
 def _truth(ch: dict, g: float) -> dict[str, float]:
-    mu, a = ch["mu_per_mm"], ch["alpha"]
-    return {
-        "mu_per_mm": mu,
-        "alpha": a,
-        "g": g,
-        "mu_a_per_mm": mu * (1 - a),
-        "mu_s_per_mm": mu * a,
-        "mu_s_reduced_per_mm": mu * a * (1 - g),
-    }
+    return true_quantities(ch["mu_per_mm"], ch["alpha"], g)
 
 
 @pytest.fixture(scope="module")
@@ -209,9 +201,9 @@ def test_untrusted_channels_are_marked_in_the_media(validation_fit):
 def test_profiles_without_blur_choose_no_line_spread(validation_fit):
     """The validation profiles are rendered without a camera: the line spread chosen (fit.blur: search)
     is no blur within its own interval (stepedge.fit.blur.blur_estimate)."""
-    from stepedge.fit.blur import blur_interval_of
+    from stepedge.fit.blur import blur_estimate_of
 
     _, result, _ = validation_fit
     assert result.blur_mode == "search", result.blur_mode
-    lo, hi = blur_interval_of(result)
+    _, lo, hi = blur_estimate_of(result)
     assert lo == 0.0 and hi < 0.025, (result.blur_sigma_mm, lo, hi)

@@ -46,7 +46,7 @@ from stepedge.fit.chi2 import channel_data, profiles_chi2
 from stepedge.fit.measurement import measurement_sigma, select_gamma
 from stepedge.fit.search import PreparedDictionary, objective_at_gamma, quadratic_coefficients, validate_measurement
 
-__all__ = ["BlurChoice", "blur_records", "choose_blur", "blur_estimate", "blur_interval_of", "line_spread_of"]
+__all__ = ["BlurChoice", "blur_records", "choose_blur", "blur_estimate", "blur_estimate_of", "line_spread_of"]
 
 
 @dataclass(frozen=True)
@@ -158,7 +158,9 @@ def blur_estimate(
     return (hi - lo) / (2.0 * z), lo, hi
 
 
-def _estimate_of(result: Any) -> tuple[float, float, float] | None:
+def blur_estimate_of(result: Any) -> tuple[float, float, float] | None:
+    """A global fit's (or measurement's) line spread uncertainty, (sd, lo, hi) in mm at its confidence
+    (:func:`blur_estimate` of its ``blur_*`` fields), or None where the line spread is exact."""
     return blur_estimate(
         result.blur_mode,
         result.blur_sigma_mm,
@@ -169,17 +171,10 @@ def _estimate_of(result: Any) -> tuple[float, float, float] | None:
     )
 
 
-def blur_interval_of(result: Any) -> tuple[float, float] | None:
-    """A global fit's (or measurement's) line spread interval at its confidence (:func:`blur_estimate`),
-    or None where the line spread is exact."""
-    est = _estimate_of(result)
-    return None if est is None else (est[1], est[2])
-
-
 def line_spread_of(result: Any) -> tuple[float, float] | None:
     """A global fit's (or measurement's) line spread and its standard deviation, ``(sigma_mm, sd_mm)``
-    (:func:`blur_estimate`), for the budget's ``blur`` column; None where it is exact or none."""
-    est = _estimate_of(result)
+    (:func:`blur_estimate_of`), for the budget's ``blur`` column; None where it is exact or none."""
+    est = blur_estimate_of(result)
     if est is None or not result.blur_sigma_mm > 0 or not est[0] > 0:
         return None
     return float(result.blur_sigma_mm), est[0]

@@ -28,7 +28,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from stepedge.fit.blur import blur_interval_of, line_spread_of
+from stepedge.fit.blur import blur_estimate_of
 from stepedge.fit.flatness import FlatnessReport
 from stepedge.fit.intervals import Interval
 from stepedge.fit.measurement import (
@@ -186,8 +186,8 @@ def _global_fields(glob: GlobalFit | MeasurementResult) -> dict[str, Any]:
 def _blur_estimate(glob: GlobalFit | MeasurementResult) -> dict[str, Any]:
     """The line spread's standard deviation and interval at the fit's confidence (derived: read back from
     the other fields), where it has them."""
-    spread, interval = line_spread_of(glob), blur_interval_of(glob)
-    return {"sd_mm": None if spread is None else spread[1], "interval_mm": None if interval is None else list(interval)}
+    est = blur_estimate_of(glob)
+    return {"sd_mm": None if est is None else est[0], "interval_mm": None if est is None else [est[1], est[2]]}
 
 
 def global_fit_from_dict(d: Mapping[str, Any]) -> GlobalFit:

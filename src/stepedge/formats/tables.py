@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from stepedge.config import DEFAULT_BANDS
-from stepedge.fit.blur import blur_estimate, blur_interval_of
+from stepedge.fit.blur import blur_estimate_of
 from stepedge.fit.chi2 import QUANTITIES, quantity_values
 from stepedge.fit.measurement import ChannelFit, MeasurementResult
 from stepedge.fit.results import g_constraint
@@ -321,20 +321,17 @@ def _caption(result: MeasurementResult, df: pd.DataFrame, which: Which, conf: st
 def _blur_interval(result: MeasurementResult) -> str:
     """`` +- sd (interval [lo, hi] at the confidence, ...; in every channel's intervals)`` where the line
     spread has an uncertainty (measured, or searched: :func:`stepedge.fit.blur.blur_estimate`)."""
-    interval = blur_interval_of(result)
-    if interval is None:
+    est = blur_estimate_of(result)
+    if est is None:
         return ""
-    est = blur_estimate(result.blur_mode, result.blur_sigma_mm, result.blur_grid_mm, result.blur_objective,
-                        result.blur_sigma_mm_stderr, result.confidence)  # fmt: skip
-    assert est is not None
     how = (
         "measured on the bare reflector's edges"
         if result.blur_mode == "measured"
         else "the summed statistic's profile interval"
     )
     return (
-        f" +- {_fmt(est[0])} ({_fmt(100 * result.confidence)} % interval [{_fmt(interval[0])}, "
-        f"{_fmt(interval[1])}] mm, {how}; in every channel's intervals where it is above 0)"
+        f" +- {_fmt(est[0])} ({_fmt(100 * result.confidence)} % interval [{_fmt(est[1])}, "
+        f"{_fmt(est[2])}] mm, {how}; in every channel's intervals where it is above 0)"
     )
 
 
